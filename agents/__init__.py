@@ -1,0 +1,1 @@
+"""Episodic and deep RL agents that learn throws in any Box action space."""

@@ -1,0 +1,1 @@
+"""Benchmarks: reproduce the paper's experiments and measure speed."""

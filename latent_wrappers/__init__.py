@@ -1,0 +1,1 @@
+"""Latent action spaces for the throwing environment (autoencoder, PCA, GPR residual)."""
