@@ -1,0 +1,82 @@
+"""Physical parameters of the throwing set-up: nominal and "reality gap" values."""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from typing import Any
+
+
+@dataclass(frozen=True)
+class PhysicsParams:
+    """Everything about the simulated world that a user may change at ``gym.make``.
+
+    Pass a dict of field overrides as ``gym.make(id, physics={...})``.
+    """
+
+    timestep: float = 0.002
+    """Physics step (s)."""
+    kp: float = 400.0
+    """Position gain of the arm's joint actuators (Nm/rad)."""
+    kv: float = 20.0
+    """Velocity gain of the arm's joint actuators (Nm s/rad)."""
+    ball_mass: float = 0.057
+    """Ball mass (kg)."""
+    ball_radius: float = 0.033
+    """Ball radius (m)."""
+    spoon_length: float = 0.30
+    """Length of the spoon's stick from the hand to the cup centre (m)."""
+    spoon_stiffness: float = 30.0
+    """Stiffness of the spoon's sprung hinge (Nm/rad)."""
+    spoon_damping: float = 0.3
+    """Damping of the spoon's hinge (Nm s/rad)."""
+    friction: float = 0.6
+    """Sliding friction between ball and spoon, body and floor."""
+    control_delay: float = 0.0
+    """Delay between command and actuator (s), rounded to physics steps."""
+    execution_noise: float = 0.0
+    """Throw-to-throw execution noise: standard deviation of the relative error of the executed
+    duration, and (times 0.1 rad) of a smooth offset on the joint references, seeded by ``reset``."""
+
+    def __post_init__(self) -> None:
+        positive = ("timestep", "kp", "kv", "ball_mass", "ball_radius", "spoon_length", "spoon_stiffness")
+        for name in positive:
+            value = getattr(self, name)
+            if not (isinstance(value, int | float) and value > 0 and value < float("inf")):
+                raise ValueError(f"physics.{name} must be a positive finite number, got {value!r}")
+        for name in ("spoon_damping", "friction", "control_delay", "execution_noise"):
+            value = getattr(self, name)
+            if not (isinstance(value, int | float) and 0 <= value < float("inf")):
+                raise ValueError(f"physics.{name} must be a finite number >= 0, got {value!r}")
+        if self.timestep > 0.01:
+            raise ValueError(f"physics.timestep must be <= 0.01 s for stable contacts, got {self.timestep}")
+
+    def replace(self, overrides: dict[str, Any] | None) -> PhysicsParams:
+        """A copy with ``overrides`` applied; unknown names raise ``ValueError``."""
+        if not overrides:
+            return self
+        known = {f.name for f in dataclasses.fields(self)}
+        unknown = sorted(set(overrides) - known)
+        if unknown:
+            raise ValueError(f"unknown physics parameter(s) {unknown}; known: {sorted(known)}")
+        return dataclasses.replace(self, **overrides)
+
+    def as_dict(self) -> dict[str, float]:
+        return dataclasses.asdict(self)
+
+
+NOMINAL = PhysicsParams()
+
+#: The stand-in for the paper's real robot: a fixed set of differences from NOMINAL, plus
+#: seeded execution noise. See docs/environment.md for their measured effect.
+REALITY_GAP = dataclasses.replace(
+    NOMINAL,
+    kp=320.0,  # softer position loop: more tracking lag
+    ball_mass=0.065,  # a heavier, larger ball
+    ball_radius=0.035,
+    spoon_stiffness=24.0,  # a softer, better damped spoon
+    spoon_damping=0.4,
+    friction=0.8,
+    control_delay=0.008,  # 8 ms command latency
+    execution_noise=0.01,  # 1 % duration jitter, ~1 mrad reference wobble
+)

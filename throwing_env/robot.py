@@ -1,0 +1,195 @@
+"""The MuJoCo model: TALOS from example-robot-data, a sprung throwing spoon, a ball, a basket.
+
+TALOS comes from the installed ``example-robot-data`` package (``talos_reduced.urdf`` and
+its meshes, never a copied file) and is assembled with :class:`mujoco.MjSpec`:
+
+- the base is fixed upright with the soles on the floor; every joint except the seven of
+  the left arm is deleted, which welds those bodies in their zero posture;
+- the seven arm joints get position actuators (gain ``kp``, damping ``kv``) whose force is
+  limited by the URDF's effort limits; robot bodies are gravity-compensated;
+- the robot touches only the ball: robot-robot contacts are filtered (the imported convex
+  hulls start in deep self-penetration);
+- a spoon hangs from the hand on a sprung, damped hinge (bending in the throwing plane);
+  its stick ends in a cup that holds a free ball, which is not attached in any way;
+- a basket (visual only, a mocap body) marks the target.
+"""
+
+from __future__ import annotations
+
+import functools
+import importlib.metadata
+import re
+from dataclasses import dataclass
+from pathlib import Path
+
+import mujoco
+import numpy as np
+
+from throwing_env.physics import PhysicsParams
+
+ARM_JOINTS = tuple(f"arm_left_{i}_joint" for i in range(1, 8))
+#: Height of ``base_link`` above the floor with straight legs (soles at z = 0).
+BASE_HEIGHT = 1.083
+#: The task frame: origin of ``gripper_left_base_link``, fixed to ``arm_left_7_link``.
+HAND_BODY = "arm_left_7_link"
+HAND_OFFSET = np.array([0.0, 0.0, -0.0924])
+#: The spoon's stick leaves the hand at this angle about the hand's y axis from its -z axis.
+SPOON_MOUNT_ANGLE = 0.0
+CUP_INNER = 0.085  # inner width of the square cup (m)
+CUP_WALL = 0.03  # wall height (m)
+
+_WORLD_BIT = 2  # everything but the ball has this affinity; only the ball has this type
+
+
+def talos_data_dir() -> Path:
+    """``talos_data`` folder of the installed example-robot-data package."""
+    dist = importlib.metadata.distribution("example-robot-data")
+    path = Path(str(dist.locate_file("cmeel.prefix/share/example-robot-data/robots/talos_data")))
+    if not (path / "robots" / "talos_reduced.urdf").is_file():
+        raise FileNotFoundError(f"TALOS URDF not found under {path}: reinstall example-robot-data")
+    return path
+
+
+def talos_urdf_path() -> Path:
+    return talos_data_dir() / "robots" / "talos_reduced.urdf"
+
+
+@functools.cache
+def _urdf_text() -> str:
+    robots = talos_data_dir().parent
+    text = talos_urdf_path().read_text()
+    return re.sub(r"package:///?example-robot-data/robots/", str(robots) + "/", text)
+
+
+def spoon_directions() -> tuple[np.ndarray, np.ndarray]:
+    """Unit stick direction and cup opening (hand frame, in the x-z plane)."""
+    b = SPOON_MOUNT_ANGLE
+    stick = np.array([-np.sin(b), 0.0, -np.cos(b)])
+    opening = np.array([stick[2], 0.0, -stick[0]])  # y x stick: the direction the tip moves
+    return stick, opening
+
+
+@dataclass(frozen=True)
+class ModelIds:
+    """Indices into the compiled model that the simulation needs."""
+
+    arm_qpos: np.ndarray
+    arm_dof: np.ndarray
+    ball_qpos: int
+    ball_dof: int
+    spoon_qpos: int
+    ball_body: int
+    cup_site: int
+    hand_site: int
+    basket_mocap: int
+
+
+def build_spec(physics: PhysicsParams) -> mujoco.MjSpec:
+    spec = mujoco.MjSpec.from_string(_urdf_text())
+    spec.option.timestep = physics.timestep
+    spec.option.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
+    spec.option.gravity = [0.0, 0.0, -9.81]
+    spec.compiler.autolimits = True
+    spec.visual.global_.offwidth = 1280
+    spec.visual.global_.offheight = 960
+
+    for joint in list(spec.joints):
+        if joint.name not in ARM_JOINTS:
+            spec.delete(joint)
+    base = spec.body("base_link")
+    base.pos = [0.0, 0.0, BASE_HEIGHT]
+    for body in spec.bodies:
+        if body.name != "world":
+            body.gravcomp = 1.0
+    for geom in spec.geoms:  # the robot is touched by the ball only
+        geom.contype, geom.conaffinity = 0, _WORLD_BIT
+        geom.friction = [physics.friction, 0.005, 0.0001]
+        geom.rgba = [0.75, 0.75, 0.78, 1.0]
+
+    for name in ARM_JOINTS:
+        joint = spec.joint(name)
+        joint.damping = [1.0, 0.0, 0.0]
+        act = spec.add_actuator(name=name, target=name, trntype=mujoco.mjtTrn.mjTRN_JOINT)
+        act.set_to_position(kp=physics.kp, kv=physics.kv)
+        act.ctrlrange = joint.range  # inside the joint range
+        act.ctrllimited = True
+
+    world = spec.worldbody
+    world.add_geom(
+        name="floor", type=mujoco.mjtGeom.mjGEOM_PLANE, size=[6, 3, 0.05], rgba=[0.82, 0.84, 0.86, 1],
+        contype=0, conaffinity=_WORLD_BIT, friction=[physics.friction, 0.005, 0.0001],
+    )
+    world.add_light(pos=[1.0, -2.0, 3.5], dir=[0.0, 0.6, -1.0], diffuse=[0.8, 0.8, 0.8])
+
+    hand = spec.body(HAND_BODY)
+    hand.add_site(name="hand", pos=HAND_OFFSET, size=[0.01, 0.01, 0.01])
+    _add_spoon(hand, physics)
+    _add_ball(world, physics)
+    _add_basket(world)
+    return spec
+
+
+def _add_spoon(hand: mujoco.MjsBody, physics: PhysicsParams) -> None:
+    stick, opening = spoon_directions()
+    # Spoon frame: x along the stick, z along the cup opening, y = the hand's y (hinge axis).
+    frame = np.column_stack([stick, np.cross(opening, stick), opening])
+    quat = np.empty(4)
+    mujoco.mju_mat2Quat(quat, frame.flatten())
+    spoon = hand.add_body(name="spoon", pos=HAND_OFFSET, quat=quat, gravcomp=0.0)
+    spoon.add_joint(
+        name="spoon_hinge", type=mujoco.mjtJoint.mjJNT_HINGE, axis=[0, 1, 0],
+        stiffness=[physics.spoon_stiffness, 0, 0], damping=[physics.spoon_damping, 0, 0], range=[-0.6, 0.6], armature=1e-4,
+    )
+    length, wall, inner = physics.spoon_length, CUP_WALL, CUP_INNER
+    common = {"contype": 0, "conaffinity": _WORLD_BIT, "friction": [physics.friction, 0.005, 0.0001],
+              "rgba": [0.55, 0.35, 0.2, 1.0]}
+    spoon.add_geom(name="stick", type=mujoco.mjtGeom.mjGEOM_CAPSULE, fromto=[0, 0, 0, length - inner / 2, 0, 0],
+                   size=[0.012, 0, 0], mass=0.12, **common)
+    half, t = inner / 2 + 0.004, 0.004
+    spoon.add_geom(name="cup_bottom", type=mujoco.mjtGeom.mjGEOM_BOX, pos=[length, 0, -t],
+                   size=[half, half, t], mass=0.03, **common)
+    for i, (dx, dy) in enumerate(((1, 0), (-1, 0), (0, 1), (0, -1))):
+        size = [t, half, wall / 2] if dx else [half, t, wall / 2]
+        spoon.add_geom(name=f"cup_wall_{i}", type=mujoco.mjtGeom.mjGEOM_BOX,
+                       pos=[length + dx * half, dy * half, wall / 2], size=size, mass=0.005, **common)
+    spoon.add_site(name="cup", pos=[length, 0, physics.ball_radius], size=[0.005, 0.005, 0.005])
+
+
+def _add_ball(world: mujoco.MjsBody, physics: PhysicsParams) -> None:
+    ball = world.add_body(name="ball", pos=[0, 0, 0.05])
+    ball.add_freejoint(name="ball")
+    ball.add_geom(
+        name="ball", type=mujoco.mjtGeom.mjGEOM_SPHERE, size=[physics.ball_radius, 0, 0],
+        mass=physics.ball_mass, rgba=[0.9, 0.25, 0.1, 1], contype=_WORLD_BIT, conaffinity=0,
+        friction=[physics.friction, 0.005, 0.0001], condim=4, priority=1,
+    )
+
+
+def _add_basket(world: mujoco.MjsBody) -> None:
+    basket = world.add_body(name="basket", mocap=True, pos=[1.5, 0.294, 0.5])
+    visual = {"contype": 0, "conaffinity": 0, "rgba": [0.15, 0.45, 0.85, 1.0], "group": 1}
+    radius, n = 0.09, 16
+    for i in range(n):  # a ring of radius 0.09 m: the hit tolerance
+        a0, a1 = 2 * np.pi * i / n, 2 * np.pi * (i + 1) / n
+        p0 = [radius * np.cos(a0), radius * np.sin(a0), 0]
+        p1 = [radius * np.cos(a1), radius * np.sin(a1), 0]
+        basket.add_geom(type=mujoco.mjtGeom.mjGEOM_CAPSULE, fromto=p0 + p1, size=[0.006, 0, 0], **visual)
+    basket.add_geom(type=mujoco.mjtGeom.mjGEOM_CYLINDER, pos=[0, 0, -0.06], size=[0.07, 0.06, 0],
+                    **{**visual, "rgba": [0.15, 0.45, 0.85, 0.35]})
+
+
+def compile_model(physics: PhysicsParams) -> tuple[mujoco.MjModel, ModelIds]:
+    model = build_spec(physics).compile()
+    arm = [model.joint(name) for name in ARM_JOINTS]
+    ids = ModelIds(
+        arm_qpos=np.array([model.jnt_qposadr[j.id] for j in arm]),
+        arm_dof=np.array([model.jnt_dofadr[j.id] for j in arm]),
+        ball_qpos=int(model.jnt_qposadr[model.joint("ball").id]),
+        ball_dof=int(model.jnt_dofadr[model.joint("ball").id]),
+        spoon_qpos=int(model.jnt_qposadr[model.joint("spoon_hinge").id]),
+        ball_body=model.body("ball").id,
+        cup_site=model.site("cup").id,
+        hand_site=model.site("hand").id,
+        basket_mocap=int(model.body_mocapid[model.body("basket").id]),
+    )
+    return model, ids

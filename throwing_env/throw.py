@@ -1,0 +1,313 @@
+"""One throw, start to landing: CDMP -> inverse kinematics -> MuJoCo -> landing point.
+
+:class:`ThrowSimulator` owns one compiled model, one ``MjData`` and one IK solver, so it is
+not thread-safe; make one per thread (see :func:`throwing_env.batch.throw_batch`).
+"""
+
+from __future__ import annotations
+
+import functools
+from dataclasses import dataclass, field
+
+import mujoco
+import numpy as np
+from mujoco import rollout
+from scipy.interpolate import CubicSpline
+
+from throwing_env.cdmp import CDMP
+from throwing_env.kinematics import ArmIK
+from throwing_env.layout import DEFAULT_LAYOUT, PlanarThrowLayout
+from throwing_env.physics import PhysicsParams
+from throwing_env.robot import ARM_JOINTS, compile_model
+
+#: The trajectory keeps running this long after tau while the primitive settles on its goal (s).
+SETTLE_TIME = 0.25
+#: Joint references come from IK at every this many control samples, cubic-spline interpolated.
+IK_STRIDE = 10
+#: A throw whose IK misses a knot by more than this is invalid (m, rad).
+IK_POSITION_TOL, IK_ORIENTATION_TOL = 1e-3, 1e-2
+#: The ball counts as released once it is this far from the cup's rest point and stays out (m).
+RELEASE_DISTANCE = 0.06
+#: Longest simulated flight after the swing (s).
+MAX_FLIGHT_TIME = 3.0
+FLIGHT_CHUNK = 100  # physics steps simulated at a time while waiting for the landing
+HIT_RADIUS = 0.09  # a hit is a landing error <= 0.09 m (paper, section 4.2)
+
+# URDF velocity limits of the arm joints (rad/s); MuJoCo's URDF import drops them.
+VELOCITY_LIMITS = np.array([2.7, 3.66, 4.58, 4.58, 1.95, 1.76, 1.76])
+
+
+@dataclass
+class ThrowResult:
+    """What happened in one throw (see ``TalosThrowEnv`` for the meaning of each field)."""
+
+    valid: bool
+    invalid_reason: str
+    landing: np.ndarray  # (distance, height) where the ball crossed the target height
+    error: float
+    hit: bool
+    released: bool
+    release_time: float
+    release_velocity: np.ndarray  # (vx, vz) in m/s
+    max_tracking_error: float
+    velocity_limit_ratio: float
+    torque_saturation: float
+    ik_error: float
+    n_physics_steps: int
+    trajectory: dict[str, np.ndarray] | None = field(default=None, repr=False)
+
+    def info(self) -> dict:
+        out = {
+            "valid": self.valid,
+            "invalid_reason": self.invalid_reason,
+            "landing": self.landing.copy(),
+            "error": self.error,
+            "hit": self.hit,
+            "released": self.released,
+            "release_time": self.release_time,
+            "release_velocity": self.release_velocity.copy(),
+            "max_tracking_error": self.max_tracking_error,
+            "velocity_limit_ratio": self.velocity_limit_ratio,
+            "torque_saturation": self.torque_saturation,
+            "ik_error": self.ik_error,
+            "n_physics_steps": self.n_physics_steps,
+        }
+        if self.trajectory is not None:
+            out["trajectory"] = self.trajectory
+        return out
+
+
+@functools.cache
+def _compiled(physics: PhysicsParams):
+    return compile_model(physics)
+
+
+@functools.cache
+def start_configuration(layout: PlanarThrowLayout = DEFAULT_LAYOUT) -> np.ndarray:
+    """Arm joints at the layout's start pose, converged in the null space as well."""
+    ik = ArmIK()
+    position, rotation = _pose_matrix(layout, layout.start.x, layout.start.z, layout.start.rot_y)
+    seed = np.array([-0.26, 2.37, 2.13, -1.96, 0.66, 0.74, -0.39])  # found by a global search
+    q, pe, oe = ik.solve(position, rotation, seed, max_iters=3000, min_iters=2000)
+    if pe > 1e-6 or oe > 1e-6:
+        raise RuntimeError(f"start pose not reachable (errors {pe:.2g} m, {oe:.2g} rad)")
+    return q
+
+
+def _pose_matrix(layout: PlanarThrowLayout, x: float, z: float, rot_y: float) -> tuple[np.ndarray, np.ndarray]:
+    c, s = np.cos(rot_y), np.sin(rot_y)
+    rotation = np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
+    base = np.empty(9)
+    mujoco.mju_quat2Mat(base, np.asarray(layout.base_quaternion, dtype=float))
+    return np.array([x, layout.plane_y, z]), rotation @ base.reshape(3, 3)
+
+
+class ThrowSimulator:
+    """Executes planar CDMP throws on one compiled model."""
+
+    def __init__(self, physics: PhysicsParams, layout: PlanarThrowLayout = DEFAULT_LAYOUT) -> None:
+        self.physics, self.layout = physics, layout
+        self.model, self.ids = _compiled(physics)
+        self.data = mujoco.MjData(self.model)
+        self.dmp = CDMP()
+        self.ik = ArmIK()
+        self.q_start = start_configuration(layout)
+        self.dt = self.model.opt.timestep
+        self.delay_steps = int(round(physics.control_delay / self.dt))
+        self.force_limit = self.model.jnt_actfrcrange[[self.model.joint(n).id for n in ARM_JOINTS], 1]
+        self._rollout = rollout.Rollout(nthread=0)
+        self._nq, self._nv = self.model.nq, self.model.nv
+        self.initial_state = self._settled_state()
+
+    # ----------------------------------------------------------------- set-up
+    def _settled_state(self) -> np.ndarray:
+        """Robot at the start pose, ball resting in the cup after a short settling phase."""
+        m, d, ids = self.model, self.data, self.ids
+        mujoco.mj_resetData(m, d)
+        d.qpos[ids.arm_qpos] = self.q_start
+        mujoco.mj_forward(m, d)
+        d.qpos[ids.ball_qpos : ids.ball_qpos + 3] = d.site_xpos[ids.cup_site] + [0, 0, 0.002]
+        d.qpos[ids.ball_qpos + 3 : ids.ball_qpos + 7] = [1, 0, 0, 0]
+        d.ctrl[:] = self.q_start
+        for _ in range(int(0.4 / self.dt)):
+            mujoco.mj_step(m, d)
+        d.time = 0.0
+        self.rest_offset = self._ball_cup_offset(d)
+        state = np.empty(mujoco.mj_stateSize(m, mujoco.mjtState.mjSTATE_FULLPHYSICS))
+        mujoco.mj_getState(m, d, state, mujoco.mjtState.mjSTATE_FULLPHYSICS)
+        return state
+
+    def _ball_cup_offset(self, d: mujoco.MjData) -> float:
+        ball = d.qpos[self.ids.ball_qpos : self.ids.ball_qpos + 3]
+        return float(np.linalg.norm(ball - d.site_xpos[self.ids.cup_site]))
+
+    # ---------------------------------------------------------------- planning
+    def plan(self, theta: np.ndarray, rng: np.random.Generator | None = None):
+        """Joint references for ``theta``: ``(times, q_ref, qd_ref, ik_error, cartesian_traj)``
+        or raises ``_Invalid``."""
+        layout = self.layout
+        tau = float(theta[layout.tau])
+        if rng is not None and self.physics.execution_noise > 0:
+            tau *= 1.0 + self.physics.execution_noise * rng.standard_normal()
+            theta = theta.copy()
+            theta[layout.tau] = tau
+        traj = self.dmp.integrate(layout.to_full(theta), dt=self.dt, duration=tau + SETTLE_TIME)
+        path = layout.planar_path(traj)
+        n = len(traj.times)
+        knots = np.unique(np.r_[np.arange(0, n, IK_STRIDE), n - 1])
+        q = self.q_start.copy()
+        q_knots = np.empty((len(knots), 7))
+        worst_p = worst_o = 0.0
+        for i, k in enumerate(knots):
+            position, rotation = _pose_matrix(layout, *path[k])
+            q, pe, oe = self.ik.solve(position, rotation, q, max_iters=25)
+            worst_p, worst_o = max(worst_p, pe), max(worst_o, oe)
+            if pe > IK_POSITION_TOL or oe > IK_ORIENTATION_TOL:
+                raise _Invalid("ik_failure", f"pose at t = {traj.times[k]:.3f} s unreachable "
+                               f"(IK error {pe:.3g} m, {oe:.3g} rad)")
+            q_knots[i] = q
+        spline = CubicSpline(traj.times[knots], q_knots, axis=0, bc_type="clamped")
+        q_ref, qd_ref = spline(traj.times), spline(traj.times, 1)
+        if rng is not None and self.physics.execution_noise > 0:
+            bump = np.sin(np.pi * traj.times / traj.times[-1])[:, None]
+            q_ref = q_ref + 0.1 * self.physics.execution_noise * rng.standard_normal(7) * bump
+        return traj.times, q_ref, qd_ref, max(worst_p, worst_o), path
+
+    # -------------------------------------------------------------- execution
+    def execute(
+        self, theta: np.ndarray, target: np.ndarray, rng: np.random.Generator | None = None,
+        record: bool = False,
+    ) -> ThrowResult:
+        """Throw ``theta`` (already validated and inside the bounds) at ``target``."""
+        target = np.asarray(target, dtype=float)
+        try:
+            times, q_ref, qd_ref, ik_error, path = self.plan(theta, rng)
+        except _Invalid as invalid:
+            return _invalid_result(invalid.reason, invalid.detail)
+        velocity_ratio = float(np.max(np.abs(qd_ref) / VELOCITY_LIMITS))
+        if velocity_ratio > 1.0:
+            joint = int(np.argmax(np.max(np.abs(qd_ref) / VELOCITY_LIMITS, axis=0)))
+            return _invalid_result(
+                "velocity_limit", f"{ARM_JOINTS[joint]} needs {velocity_ratio:.2f} x its velocity limit",
+                velocity_ratio=velocity_ratio, ik_error=ik_error,
+            )
+        p = self.physics
+        ctrl = q_ref + (p.kv / p.kp) * qd_ref  # velocity feed-forward through the position servo
+        if self.delay_steps:
+            ctrl = np.vstack([np.repeat(ctrl[:1], self.delay_steps, axis=0), ctrl])[: len(ctrl)]
+        ctrl = np.clip(ctrl, self.model.actuator_ctrlrange[:, 0], self.model.actuator_ctrlrange[:, 1])
+
+        states = [self._run(self.initial_state, ctrl)]
+        hold = np.repeat(ctrl[-1:], FLIGHT_CHUNK, axis=0)
+        landing = self._find_landing(np.concatenate(states), target)
+        max_chunks = int(np.ceil(MAX_FLIGHT_TIME / (FLIGHT_CHUNK * self.dt)))
+        for _ in range(max_chunks):
+            if landing is not None:
+                break
+            states.append(self._run(states[-1][-1], hold))
+            landing = self._find_landing(np.concatenate(states), target)
+        states = np.concatenate(states)
+        if not np.all(np.isfinite(states)) or np.abs(states[:, 1 + self._nq :]).max() > 1e3:
+            return _invalid_result("unstable", "the simulation diverged", velocity_ratio=velocity_ratio,
+                                   ik_error=ik_error)
+        return self._result(states, ctrl, q_ref, times, target, landing, velocity_ratio, ik_error, path, record)
+
+    def _run(self, state: np.ndarray, ctrl: np.ndarray) -> np.ndarray:
+        out = np.empty((1, len(ctrl), len(state)))
+        self._rollout.rollout([self.model], [self.data], state[None], ctrl[None], nstep=len(ctrl),
+                              skip_checks=True, state=out)
+        return out[0]
+
+    def _ball(self, states: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        i = 1 + self.ids.ball_qpos
+        j = 1 + self._nq + self.ids.ball_dof
+        return states[:, i : i + 3], states[:, j : j + 3]
+
+    def _cup_positions(self, states: np.ndarray) -> np.ndarray:
+        """Cup rest point per state (forward kinematics on the robot's joints)."""
+        m, d = self.model, self.data
+        out = np.empty((len(states), 3))
+        for k, state in enumerate(states):
+            d.qpos[:] = state[1 : 1 + self._nq]
+            mujoco.mj_kinematics(m, d)
+            out[k] = d.site_xpos[self.ids.cup_site]
+        return out
+
+    def _find_landing(self, states: np.ndarray, target: np.ndarray) -> tuple[int, float] | None:
+        """Index and fraction of the step where the ball comes down through the target height
+        (or reaches the floor), once released; ``None`` if it has not yet."""
+        ball, vel = self._ball(states)
+        height = target[1]
+        floor = self.physics.ball_radius + 1e-3
+        down = (vel[1:, 2] < 0) & (ball[:-1, 2] >= height) & (ball[1:, 2] < height)
+        on_floor = ball[1:, 2] <= floor
+        candidates = np.flatnonzero(down | on_floor)
+        for k in candidates:
+            if on_floor[k] and not down[k]:
+                return int(k), 1.0
+            z0, z1 = ball[k, 2], ball[k + 1, 2]
+            return int(k), float((z0 - height) / (z0 - z1))
+        return None
+
+    def _result(self, states, ctrl, q_ref, times, target, landing, velocity_ratio, ik_error, path, record):
+        ids, dt, n_swing = self.ids, self.dt, len(q_ref)
+        ball, ball_vel = self._ball(states)
+        # Release: the last moment the ball was near the cup, during the swing or after.
+        check = min(len(states), n_swing + int(0.2 / dt))
+        cups = self._cup_positions(states[:check:2])
+        near = np.linalg.norm(ball[:check:2] - cups, axis=1) < RELEASE_DISTANCE
+        released = not near[-1]
+        release_index = (int(np.flatnonzero(near)[-1]) + 1) * 2 if near.any() else 0
+        release_index = min(release_index, len(states) - 1)
+
+        if landing is None:
+            point, error = np.array([np.nan, np.nan]), np.inf
+        else:
+            k, frac = landing
+            p = ball[k] + frac * (ball[k + 1] - ball[k])
+            point = np.array([p[0], p[2]])
+            error = float(np.linalg.norm(point - target))
+        qpos_arm = states[:n_swing, 1 + ids.arm_qpos]
+        qvel_arm = states[:n_swing, 1 + self._nq + ids.arm_dof]
+        tracking = float(np.max(np.abs(qpos_arm - q_ref)))
+        # Position servo force (before the joint's force limit clamps it).
+        force = self.physics.kp * (ctrl - qpos_arm) - self.physics.kv * qvel_arm
+        saturation = float(np.mean(np.any(np.abs(force) >= self.force_limit, axis=1)))
+        valid = landing is not None and released
+        reason = "" if valid else ("no_release" if not released else "no_landing")
+        trajectory = None
+        if record:
+            trajectory = {
+                "time": np.arange(len(states)) * dt,
+                "qpos": states[:, 1 : 1 + self._nq].copy(),
+                "joint_reference": q_ref,
+                "reference_time": times,
+                "spoon_path": path,  # (x, z, rot_y) of the hand in the base frame
+                "ball_position": ball.copy(),
+            }
+        return ThrowResult(
+            valid=valid, invalid_reason=reason, landing=point, error=error,
+            hit=bool(valid and error <= HIT_RADIUS), released=released,
+            release_time=release_index * dt if released else float("nan"),
+            release_velocity=ball_vel[release_index, [0, 2]].copy(),
+            max_tracking_error=tracking, velocity_limit_ratio=velocity_ratio,
+            torque_saturation=saturation, ik_error=ik_error, n_physics_steps=len(states),
+            trajectory=trajectory,
+        )
+
+
+class _Invalid(Exception):
+    def __init__(self, reason: str, detail: str) -> None:
+        super().__init__(detail)
+        self.reason, self.detail = reason, detail
+
+
+def _invalid_result(reason: str, detail: str, velocity_ratio: float = float("nan"),
+                    ik_error: float = float("nan")) -> ThrowResult:
+    nan2 = np.array([np.nan, np.nan])
+    return ThrowResult(
+        valid=False, invalid_reason=f"{reason}: {detail}", landing=nan2, error=float("inf"), hit=False,
+        released=False, release_time=float("nan"), release_velocity=nan2, max_tracking_error=float("nan"),
+        velocity_limit_ratio=velocity_ratio, torque_saturation=float("nan"), ik_error=ik_error,
+        n_physics_steps=0,
+    )
