@@ -1,10 +1,23 @@
 """TALOS ball throwing with Cartesian DMPs, as a Gymnasium environment.
 
-Importing the package registers its Gymnasium ids and nothing else.
+Importing the package registers its Gymnasium ids and nothing else:
+
+- ``throwing/TalosThrow-v0``: nominal physics;
+- ``throwing/TalosThrowRealityGap-v0``: the same robot with a fixed set of physics
+  differences and seeded execution noise (the stand-in for the paper's real robot).
 """
+
+from gymnasium.envs.registration import register
 
 from throwing_env.cdmp import CDMP, CDMPConfig, CDMPParams, Trajectory
 from throwing_env.layout import PlanarPose, PlanarThrowLayout
 
 __all__ = ["CDMP", "CDMPConfig", "CDMPParams", "PlanarPose", "PlanarThrowLayout", "Trajectory"]
 __version__ = "0.1.0"
+
+register(id="throwing/TalosThrow-v0", entry_point="throwing_env.env:TalosThrowEnv", max_episode_steps=1)
+register(
+    id="throwing/TalosThrowRealityGap-v0",
+    entry_point="throwing_env.env:make_reality_gap_env",
+    max_episode_steps=1,
+)

@@ -90,6 +90,7 @@ def build_spec(physics: PhysicsParams) -> mujoco.MjSpec:
     spec.option.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
     spec.option.gravity = [0.0, 0.0, -9.81]
     spec.compiler.autolimits = True
+    spec.compiler.discardvisual = False  # the URDF import already dropped its visuals; keep ours
     spec.visual.global_.offwidth = 1280
     spec.visual.global_.offheight = 960
 
@@ -114,9 +115,17 @@ def build_spec(physics: PhysicsParams) -> mujoco.MjSpec:
         act.ctrlrange = joint.range  # inside the joint range
         act.ctrllimited = True
 
+    spec.add_texture(name="sky", type=mujoco.mjtTexture.mjTEXTURE_SKYBOX,
+                     builtin=mujoco.mjtBuiltin.mjBUILTIN_GRADIENT, rgb1=[0.55, 0.7, 0.9], rgb2=[0.95, 0.95, 1.0],
+                     width=256, height=256)
+    spec.add_texture(name="grid", type=mujoco.mjtTexture.mjTEXTURE_2D,
+                     builtin=mujoco.mjtBuiltin.mjBUILTIN_CHECKER, rgb1=[0.78, 0.8, 0.82], rgb2=[0.7, 0.72, 0.75],
+                     width=300, height=300)
+    grid = spec.add_material(name="grid", texrepeat=[12, 6])
+    grid.textures[mujoco.mjtTextureRole.mjTEXROLE_RGB] = "grid"
     world = spec.worldbody
     world.add_geom(
-        name="floor", type=mujoco.mjtGeom.mjGEOM_PLANE, size=[6, 3, 0.05], rgba=[0.82, 0.84, 0.86, 1],
+        name="floor", type=mujoco.mjtGeom.mjGEOM_PLANE, size=[6, 3, 0.05], material="grid",
         contype=0, conaffinity=_WORLD_BIT, friction=[physics.friction, 0.005, 0.0001],
     )
     world.add_light(pos=[1.0, -2.0, 3.5], dir=[0.0, 0.6, -1.0], diffuse=[0.8, 0.8, 0.8])
@@ -126,6 +135,8 @@ def build_spec(physics: PhysicsParams) -> mujoco.MjSpec:
     _add_spoon(hand, physics)
     _add_ball(world, physics)
     _add_basket(world)
+    spec.add_sensor(name="cup", type=mujoco.mjtSensor.mjSENS_FRAMEPOS, objtype=mujoco.mjtObj.mjOBJ_SITE,
+                    objname="cup")
     return spec
 
 
@@ -167,15 +178,15 @@ def _add_ball(world: mujoco.MjsBody, physics: PhysicsParams) -> None:
 
 def _add_basket(world: mujoco.MjsBody) -> None:
     basket = world.add_body(name="basket", mocap=True, pos=[1.5, 0.294, 0.5])
-    visual = {"contype": 0, "conaffinity": 0, "rgba": [0.15, 0.45, 0.85, 1.0], "group": 1}
-    radius, n = 0.09, 16
+    visual = {"contype": 0, "conaffinity": 0, "rgba": [0.1, 0.35, 0.85, 1.0], "group": 0}
+    radius, n = 0.09, 24
     for i in range(n):  # a ring of radius 0.09 m: the hit tolerance
         a0, a1 = 2 * np.pi * i / n, 2 * np.pi * (i + 1) / n
         p0 = [radius * np.cos(a0), radius * np.sin(a0), 0]
         p1 = [radius * np.cos(a1), radius * np.sin(a1), 0]
-        basket.add_geom(type=mujoco.mjtGeom.mjGEOM_CAPSULE, fromto=p0 + p1, size=[0.006, 0, 0], **visual)
-    basket.add_geom(type=mujoco.mjtGeom.mjGEOM_CYLINDER, pos=[0, 0, -0.06], size=[0.07, 0.06, 0],
-                    **{**visual, "rgba": [0.15, 0.45, 0.85, 0.35]})
+        basket.add_geom(type=mujoco.mjtGeom.mjGEOM_CAPSULE, fromto=p0 + p1, size=[0.01, 0, 0], **visual)
+    basket.add_geom(type=mujoco.mjtGeom.mjGEOM_CYLINDER, pos=[0, 0, -0.05], size=[0.075, 0.05, 0],
+                    **{**visual, "rgba": [0.2, 0.5, 0.95, 0.5]})
 
 
 def compile_model(physics: PhysicsParams) -> tuple[mujoco.MjModel, ModelIds]:

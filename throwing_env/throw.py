@@ -204,34 +204,28 @@ class ThrowSimulator:
         for _ in range(max_chunks):
             if landing is not None:
                 break
-            states.append(self._run(states[-1][-1], hold))
+            states.append(self._run(states[-1][-1, :-3], hold))
             landing = self._find_landing(np.concatenate(states), target)
         states = np.concatenate(states)
-        if not np.all(np.isfinite(states)) or np.abs(states[:, 1 + self._nq :]).max() > 1e3:
+        if not np.all(np.isfinite(states)) or np.abs(states[:, 1 + self._nq : -3]).max() > 1e3:
             return _invalid_result("unstable", "the simulation diverged", velocity_ratio=velocity_ratio,
                                    ik_error=ik_error)
         return self._result(states, ctrl, q_ref, times, target, landing, velocity_ratio, ik_error, path, record)
 
     def _run(self, state: np.ndarray, ctrl: np.ndarray) -> np.ndarray:
-        out = np.empty((1, len(ctrl), len(state)))
-        self._rollout.rollout([self.model], [self.data], state[None], ctrl[None], nstep=len(ctrl),
-                              skip_checks=True, state=out)
-        return out[0]
+        """Roll out ``ctrl`` from ``state``; rows are the state after each step followed by the
+        cup position sensor."""
+        n = len(ctrl)
+        out = np.empty((1, n, len(state)))
+        cup = np.empty((1, n, 3))
+        self._rollout.rollout([self.model], [self.data], state[None], ctrl[None], nstep=n,
+                              skip_checks=True, state=out, sensordata=cup)
+        return np.concatenate([out[0], cup[0]], axis=1)
 
     def _ball(self, states: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         i = 1 + self.ids.ball_qpos
         j = 1 + self._nq + self.ids.ball_dof
         return states[:, i : i + 3], states[:, j : j + 3]
-
-    def _cup_positions(self, states: np.ndarray) -> np.ndarray:
-        """Cup rest point per state (forward kinematics on the robot's joints)."""
-        m, d = self.model, self.data
-        out = np.empty((len(states), 3))
-        for k, state in enumerate(states):
-            d.qpos[:] = state[1 : 1 + self._nq]
-            mujoco.mj_kinematics(m, d)
-            out[k] = d.site_xpos[self.ids.cup_site]
-        return out
 
     def _find_landing(self, states: np.ndarray, target: np.ndarray) -> tuple[int, float] | None:
         """Index and fraction of the step where the ball comes down through the target height
@@ -253,12 +247,9 @@ class ThrowSimulator:
         ids, dt, n_swing = self.ids, self.dt, len(q_ref)
         ball, ball_vel = self._ball(states)
         # Release: the last moment the ball was near the cup, during the swing or after.
-        check = min(len(states), n_swing + int(0.2 / dt))
-        cups = self._cup_positions(states[:check:2])
-        near = np.linalg.norm(ball[:check:2] - cups, axis=1) < RELEASE_DISTANCE
+        near = np.linalg.norm(ball - states[:, -3:], axis=1) < RELEASE_DISTANCE
         released = not near[-1]
-        release_index = (int(np.flatnonzero(near)[-1]) + 1) * 2 if near.any() else 0
-        release_index = min(release_index, len(states) - 1)
+        release_index = min(int(np.flatnonzero(near)[-1]) + 1 if near.any() else 0, len(states) - 1)
 
         if landing is None:
             point, error = np.array([np.nan, np.nan]), np.inf
@@ -277,6 +268,8 @@ class ThrowSimulator:
         reason = "" if valid else ("no_release" if not released else "no_landing")
         trajectory = None
         if record:
+            end = len(states) if landing is None else landing[0] + 2  # stop the film at the landing
+            states, ball = states[:end], ball[:end]
             trajectory = {
                 "time": np.arange(len(states)) * dt,
                 "qpos": states[:, 1 : 1 + self._nq].copy(),

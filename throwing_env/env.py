@@ -1,0 +1,252 @@
+"""The Gymnasium environment: one step is one whole throw."""
+
+from __future__ import annotations
+
+import functools
+from dataclasses import dataclass
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+from throwing_env.cdmp import CDMP
+from throwing_env.layout import DEFAULT_LAYOUT, minimum_jerk_demo
+from throwing_env.physics import NOMINAL, REALITY_GAP, PhysicsParams
+from throwing_env.throw import HIT_RADIUS, ThrowSimulator
+
+#: Reward of a throw that could not be executed (IK failure, limits, instability) or never landed.
+INVALID_PENALTY = 4.0
+
+
+@dataclass(frozen=True)
+class TargetArea:
+    """Targets (distance from the robot's base along x, height above the floor), in m."""
+
+    distance: tuple[float, float] = (1.0, 2.0)
+    height: tuple[float, float] = (0.2, 1.0)
+
+    @property
+    def low(self) -> np.ndarray:
+        return np.array([self.distance[0], self.height[0]], dtype=np.float32)
+
+    @property
+    def high(self) -> np.ndarray:
+        return np.array([self.distance[1], self.height[1]], dtype=np.float32)
+
+    def grid(self, n: int) -> np.ndarray:
+        """``n x n`` evenly spread targets over the area, ``(n * n, 2)``."""
+        d, h = np.meshgrid(np.linspace(*self.distance, n), np.linspace(*self.height, n), indexing="ij")
+        return np.stack([d.ravel(), h.ravel()], axis=-1)
+
+
+TARGET_AREA = TargetArea()
+
+
+@functools.cache
+def default_throw() -> np.ndarray:
+    """The default throw: a minimum-jerk swing from start to goal fitted with N = 25, tau = 0.8 s.
+
+    It lands about 1.6 m away at 0.5 m height on ``TalosThrow-v0``."""
+    theta = DEFAULT_LAYOUT.fit(CDMP(), *minimum_jerk_demo(DEFAULT_LAYOUT, duration=1.0))
+    theta[DEFAULT_LAYOUT.tau] = 0.8
+    theta.setflags(write=False)
+    return theta
+
+
+@functools.cache
+def action_bounds() -> tuple[np.ndarray, np.ndarray]:
+    """Finite action bounds: the default throw's weights +- 40 (x, z) and +- 30 (rot_y), tau in
+    [0.55, 1.5] s.
+
+    Wider weight ranges are mostly invalid throws (the wrist's 1.76 rad/s velocity limit); tau
+    alone already sweeps the landing distance across the whole target area."""
+    layout, centre = DEFAULT_LAYOUT, default_throw()
+    half = np.empty(layout.size)
+    half[layout.w_x], half[layout.w_z], half[layout.w_rot_y] = 40.0, 40.0, 30.0
+    low, high = centre - half, centre + half
+    low[layout.tau], high[layout.tau] = 0.55, 1.5
+    return low.astype(np.float32), high.astype(np.float32)
+
+
+class TalosThrowEnv(gym.Env):
+    """TALOS throws a ball at a basket with a Cartesian DMP; one step is one whole throw.
+
+    ## Description
+    A MuJoCo model of the TALOS humanoid (example-robot-data's URDF and meshes) stands fixed
+    and upright. Its seven left-arm joints are position-controlled and follow joint references
+    that pinocchio inverse kinematics computes from a planar Cartesian DMP of the hand: x, z
+    and the rotation about y move in the sagittal plane of the left shoulder, the other three
+    task coordinates stay fixed, start and goal pose are fixed. The hand holds a passive,
+    elastic spoon (a stick with a cup on a sprung, damped hinge); a free ball rests in the
+    cup and leaves it by itself when the hand decelerates. After Lončarević et al. (2021).
+
+    ## Action space
+    ``Box(low, high, (76,), float32)``: ``theta = [w_x (25), w_z (25), w_rot_y (25), tau]`` in
+    physical units (see :class:`~throwing_env.layout.PlanarThrowLayout` for the named slices):
+    the weights are bounded to the default throw's +- 40 (x, z) and +- 30 (rot_y), and
+    ``tau`` (s) to [0.55, 1.5]. Out-of-bound actions are clipped and flagged
+    (``info["action_clipped"]``); NaN, inf or wrongly shaped actions raise ``ValueError``.
+    Wrap with ``gymnasium.wrappers.RescaleAction(env, -1, 1)`` for Stable-Baselines3.
+
+    ## Observation space
+    ``Box([1.0, 0.2], [2.0, 1.0], (2,), float32)``: the target ``(distance, height)`` in m,
+    distance along x from the robot's base, height above the floor.
+
+    ## Rewards
+    ``reward = -error`` with ``error = ||q_d - q_a||`` (paper, eq. 17) between the target and
+    the landing point, the point where the ball comes down through the target's height (or
+    reaches the floor first). Throws that cannot be executed (IK failure, joint velocity limit,
+    simulation instability) or whose ball never leaves the spoon get ``-4.0`` (``INVALID_PENALTY``)
+    and ``info["valid"] = False`` with the reason; their error and landing point are NaN.
+
+    ## Starting state
+    ``reset(seed=...)`` draws a target uniformly from the area; ``reset(options={"target":
+    (d, h)})`` sets one (outside the area: ``ValueError``). The robot starts at the fixed
+    start pose with the ball resting in the cup.
+
+    ## Episode end
+    Every step terminates the episode (``terminated=True``): one throw per episode.
+
+    ## Info
+    ``valid``, ``invalid_reason``, ``landing`` (d, h), ``error`` (m), ``hit`` (error <= 0.09 m),
+    ``released``, ``release_time`` (s), ``release_velocity`` (vx, vz m/s),
+    ``max_tracking_error`` (rad), ``velocity_limit_ratio`` (largest |qd_ref| / URDF limit),
+    ``torque_saturation`` (fraction of swing steps with an actuator at its force limit),
+    ``ik_error``, ``n_physics_steps``, ``action_clipped``, ``target``; with
+    ``record_trajectory=True`` (or ``options={"record_trajectory": True}`` at reset) also
+    ``trajectory`` (times, joint positions and references, spoon path, ball path).
+
+    ## Arguments
+    ``gym.make("throwing/TalosThrow-v0", physics=None, render_mode=None, record_trajectory=False,
+    width=640, height=480)``. ``physics`` is a dict of
+    :class:`~throwing_env.physics.PhysicsParams` overrides (or a ``PhysicsParams``) applied to
+    the id's base physics; ``throwing/TalosThrowRealityGap-v0`` starts from ``REALITY_GAP``.
+
+    ## Version history
+    - v0: initial release.
+    """
+
+    metadata = {"render_modes": ["rgb_array", "human"], "render_fps": 30}
+
+    def __init__(
+        self,
+        physics: PhysicsParams | dict[str, Any] | None = None,
+        base_physics: PhysicsParams = NOMINAL,
+        render_mode: str | None = None,
+        record_trajectory: bool = False,
+        width: int = 640,
+        height: int = 480,
+    ) -> None:
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(f"render_mode must be one of {self.metadata['render_modes']}, got {render_mode!r}")
+        if isinstance(physics, PhysicsParams):
+            self.physics = physics
+        elif physics is None or isinstance(physics, dict):
+            self.physics = base_physics.replace(physics)
+        else:
+            raise ValueError(f"physics must be a dict of overrides or a PhysicsParams, got {type(physics)}")
+        self._init_kwargs = dict(physics=self.physics, render_mode=render_mode,
+                                 record_trajectory=record_trajectory, width=width, height=height)
+        self.layout = DEFAULT_LAYOUT
+        self.target_area = TARGET_AREA
+        self.render_mode = render_mode
+        self.record_trajectory = record_trajectory
+        self.width, self.height = width, height
+        low, high = action_bounds()
+        self.action_space = spaces.Box(low, high, dtype=np.float32)
+        self.observation_space = spaces.Box(self.target_area.low, self.target_area.high, dtype=np.float32)
+        self.simulator = ThrowSimulator(self.physics, self.layout)
+        self._target = np.array([1.5, 0.5])
+        self._record_next = record_trajectory
+        self._last_result = None
+        self._renderer = None
+
+    # ------------------------------------------------------------------ API
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        super().reset(seed=seed)
+        options = dict(options or {})
+        if "target" in options:
+            target = np.asarray(options.pop("target"), dtype=float)
+            if target.shape != (2,) or not np.all(np.isfinite(target)):
+                raise ValueError(f"target must be two finite numbers (distance, height), got {target}")
+            if np.any(target < self.target_area.low - 1e-6) or np.any(target > self.target_area.high + 1e-6):
+                raise ValueError(
+                    f"target {target.tolist()} is outside the target area: distance "
+                    f"{self.target_area.distance} m, height {self.target_area.height} m"
+                )
+        else:
+            target = self.np_random.uniform(self.target_area.low, self.target_area.high)
+        self._record_next = bool(options.pop("record_trajectory", self.record_trajectory))
+        if options:
+            raise ValueError(f"unknown reset option(s) {sorted(options)}; known: target, record_trajectory")
+        self._target = target.astype(float)
+        self._last_result = None
+        return self._target.astype(np.float32), {}
+
+    def step(self, action):
+        theta, clipped = self._check_action(action)
+        record = self._record_next or self.render_mode is not None  # rendering draws the recorded throw
+        result = self.simulator.execute(theta, self._target, rng=self.np_random, record=record)
+        self._last_result = result
+        info = result.info()
+        info["action_clipped"] = clipped
+        info["target"] = self._target.copy()
+        if not result.valid:
+            info["error"] = float("nan")
+            reward = -INVALID_PENALTY
+        else:
+            reward = -float(result.error)
+        if self.render_mode == "human":
+            self.render()
+        return self._target.astype(np.float32), reward, True, False, info
+
+    def _check_action(self, action) -> tuple[np.ndarray, bool]:
+        a = np.asarray(action, dtype=float)
+        if a.shape != self.action_space.shape:
+            raise ValueError(f"action must have shape {self.action_space.shape}, got {a.shape}")
+        if not np.all(np.isfinite(a)):
+            raise ValueError("action contains NaN or inf values")
+        low, high = self.action_space.low.astype(float), self.action_space.high.astype(float)
+        clipped = np.clip(a, low, high)
+        return clipped, bool(np.any(clipped != a))
+
+    # ------------------------------------------------------------- rendering
+    def render(self):
+        if self.render_mode is None:
+            gym.logger.warn("render() called without a render_mode; pass render_mode='rgb_array'")
+            return None
+        from throwing_env.rendering import render_final_frame, show_human
+
+        if self.render_mode == "human":
+            show_human(self)
+            return None
+        return render_final_frame(self)
+
+    def close(self) -> None:
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
+
+    # --------------------------------------------------------------- pickling
+    def __getstate__(self):
+        return {"kwargs": self._init_kwargs, "target": self._target, "rng": self._np_random,
+                "record_next": self._record_next}
+
+    def __setstate__(self, state):
+        self.__init__(**state["kwargs"])
+        self._target = state["target"]
+        self._np_random = state["rng"]
+        self._record_next = state["record_next"]
+
+    @property
+    def target(self) -> np.ndarray:
+        return self._target.copy()
+
+    @property
+    def hit_radius(self) -> float:
+        return HIT_RADIUS
+
+
+def make_reality_gap_env(**kwargs) -> TalosThrowEnv:
+    return TalosThrowEnv(base_physics=REALITY_GAP, **kwargs)
