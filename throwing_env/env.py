@@ -139,15 +139,22 @@ class TalosThrowEnv(gym.Env):
         height: int = 480,
     ) -> None:
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
-            raise ValueError(f"render_mode must be one of {self.metadata['render_modes']}, got {render_mode!r}")
+            raise ValueError(
+                f"render_mode must be one of {self.metadata['render_modes']}, got {render_mode!r}"
+            )
         if isinstance(physics, PhysicsParams):
             self.physics = physics
         elif physics is None or isinstance(physics, dict):
             self.physics = base_physics.replace(physics)
         else:
             raise ValueError(f"physics must be a dict of overrides or a PhysicsParams, got {type(physics)}")
-        self._init_kwargs = dict(physics=self.physics, render_mode=render_mode,
-                                 record_trajectory=record_trajectory, width=width, height=height)
+        self._init_kwargs = dict(
+            physics=self.physics,
+            render_mode=render_mode,
+            record_trajectory=record_trajectory,
+            width=width,
+            height=height,
+        )
         self.layout = DEFAULT_LAYOUT
         self.target_area = TARGET_AREA
         self.render_mode = render_mode
@@ -230,8 +237,12 @@ class TalosThrowEnv(gym.Env):
 
     # --------------------------------------------------------------- pickling
     def __getstate__(self):
-        return {"kwargs": self._init_kwargs, "target": self._target, "rng": self._np_random,
-                "record_next": self._record_next}
+        return {
+            "kwargs": self._init_kwargs,
+            "target": self._target,
+            "rng": self._np_random,
+            "record_next": self._record_next,
+        }
 
     def __setstate__(self, state):
         self.__init__(**state["kwargs"])

@@ -9,6 +9,7 @@ least squares, warm-started along a trajectory.
 from __future__ import annotations
 
 import functools
+
 import numpy as np
 import pinocchio as pin
 
@@ -49,7 +50,9 @@ class ArmIK:
         pin.framesForwardKinematics(self.model, self.data, q)
         return self.data.oMf[self.frame].copy()
 
-    def step(self, q: np.ndarray, position: np.ndarray, rotation: np.ndarray) -> tuple[np.ndarray, float, float]:
+    def step(
+        self, q: np.ndarray, position: np.ndarray, rotation: np.ndarray
+    ) -> tuple[np.ndarray, float, float]:
         """One damped least-squares step towards the pose; returns new q and the pre-step errors."""
         jac = pin.computeFrameJacobian(self.model, self.data, q, self.frame, pin.LOCAL_WORLD_ALIGNED)
         current = self.data.oMf[self.frame]
@@ -65,7 +68,12 @@ class ArmIK:
         return q, float(np.linalg.norm(err[:3])), float(np.linalg.norm(err[3:]))
 
     def solve(
-        self, position: np.ndarray, rotation: np.ndarray, q0: np.ndarray, max_iters: int = 50, min_iters: int = 1
+        self,
+        position: np.ndarray,
+        rotation: np.ndarray,
+        q0: np.ndarray,
+        max_iters: int = 50,
+        min_iters: int = 1,
     ) -> tuple[np.ndarray, float, float]:
         """Iterate :meth:`step` from ``q0`` until within ``tol`` (after ``min_iters``)."""
         q = q0

@@ -65,8 +65,14 @@ def _draw_path(scene: mujoco.MjvScene, points: np.ndarray, rgba=(0.95, 0.55, 0.1
     for p in points:
         if scene.ngeom >= scene.maxgeom:
             break
-        mujoco.mjv_initGeom(scene.geoms[scene.ngeom], mujoco.mjtGeom.mjGEOM_SPHERE, [radius, 0, 0], p,
-                            np.eye(3).flatten(), np.asarray(rgba, dtype=np.float32))
+        mujoco.mjv_initGeom(
+            scene.geoms[scene.ngeom],
+            mujoco.mjtGeom.mjGEOM_SPHERE,
+            [radius, 0, 0],
+            p,
+            np.eye(3).flatten(),
+            np.asarray(rgba, dtype=np.float32),
+        )
         scene.ngeom += 1
 
 

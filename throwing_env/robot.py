@@ -115,18 +115,35 @@ def build_spec(physics: PhysicsParams) -> mujoco.MjSpec:
         act.ctrlrange = joint.range  # inside the joint range
         act.ctrllimited = True
 
-    spec.add_texture(name="sky", type=mujoco.mjtTexture.mjTEXTURE_SKYBOX,
-                     builtin=mujoco.mjtBuiltin.mjBUILTIN_GRADIENT, rgb1=[0.55, 0.7, 0.9], rgb2=[0.95, 0.95, 1.0],
-                     width=256, height=256)
-    spec.add_texture(name="grid", type=mujoco.mjtTexture.mjTEXTURE_2D,
-                     builtin=mujoco.mjtBuiltin.mjBUILTIN_CHECKER, rgb1=[0.78, 0.8, 0.82], rgb2=[0.7, 0.72, 0.75],
-                     width=300, height=300)
+    spec.add_texture(
+        name="sky",
+        type=mujoco.mjtTexture.mjTEXTURE_SKYBOX,
+        builtin=mujoco.mjtBuiltin.mjBUILTIN_GRADIENT,
+        rgb1=[0.55, 0.7, 0.9],
+        rgb2=[0.95, 0.95, 1.0],
+        width=256,
+        height=256,
+    )
+    spec.add_texture(
+        name="grid",
+        type=mujoco.mjtTexture.mjTEXTURE_2D,
+        builtin=mujoco.mjtBuiltin.mjBUILTIN_CHECKER,
+        rgb1=[0.78, 0.8, 0.82],
+        rgb2=[0.7, 0.72, 0.75],
+        width=300,
+        height=300,
+    )
     grid = spec.add_material(name="grid", texrepeat=[12, 6])
     grid.textures[mujoco.mjtTextureRole.mjTEXROLE_RGB] = "grid"
     world = spec.worldbody
     world.add_geom(
-        name="floor", type=mujoco.mjtGeom.mjGEOM_PLANE, size=[6, 3, 0.05], material="grid",
-        contype=0, conaffinity=_WORLD_BIT, friction=[physics.friction, 0.005, 0.0001],
+        name="floor",
+        type=mujoco.mjtGeom.mjGEOM_PLANE,
+        size=[6, 3, 0.05],
+        material="grid",
+        contype=0,
+        conaffinity=_WORLD_BIT,
+        friction=[physics.friction, 0.005, 0.0001],
     )
     world.add_light(pos=[1.0, -2.0, 3.5], dir=[0.0, 0.6, -1.0], diffuse=[0.8, 0.8, 0.8])
 
@@ -135,8 +152,9 @@ def build_spec(physics: PhysicsParams) -> mujoco.MjSpec:
     _add_spoon(hand, physics)
     _add_ball(world, physics)
     _add_basket(world)
-    spec.add_sensor(name="cup", type=mujoco.mjtSensor.mjSENS_FRAMEPOS, objtype=mujoco.mjtObj.mjOBJ_SITE,
-                    objname="cup")
+    spec.add_sensor(
+        name="cup", type=mujoco.mjtSensor.mjSENS_FRAMEPOS, objtype=mujoco.mjtObj.mjOBJ_SITE, objname="cup"
+    )
     return spec
 
 
@@ -148,21 +166,48 @@ def _add_spoon(hand: mujoco.MjsBody, physics: PhysicsParams) -> None:
     mujoco.mju_mat2Quat(quat, frame.flatten())
     spoon = hand.add_body(name="spoon", pos=HAND_OFFSET, quat=quat, gravcomp=0.0)
     spoon.add_joint(
-        name="spoon_hinge", type=mujoco.mjtJoint.mjJNT_HINGE, axis=[0, 1, 0],
-        stiffness=[physics.spoon_stiffness, 0, 0], damping=[physics.spoon_damping, 0, 0], range=[-0.6, 0.6], armature=1e-4,
+        name="spoon_hinge",
+        type=mujoco.mjtJoint.mjJNT_HINGE,
+        axis=[0, 1, 0],
+        stiffness=[physics.spoon_stiffness, 0, 0],
+        damping=[physics.spoon_damping, 0, 0],
+        range=[-0.6, 0.6],
+        armature=1e-4,
     )
     length, wall, inner = physics.spoon_length, CUP_WALL, CUP_INNER
-    common = {"contype": 0, "conaffinity": _WORLD_BIT, "friction": [physics.friction, 0.005, 0.0001],
-              "rgba": [0.55, 0.35, 0.2, 1.0]}
-    spoon.add_geom(name="stick", type=mujoco.mjtGeom.mjGEOM_CAPSULE, fromto=[0, 0, 0, length - inner / 2, 0, 0],
-                   size=[0.012, 0, 0], mass=0.12, **common)
+    common = {
+        "contype": 0,
+        "conaffinity": _WORLD_BIT,
+        "friction": [physics.friction, 0.005, 0.0001],
+        "rgba": [0.55, 0.35, 0.2, 1.0],
+    }
+    spoon.add_geom(
+        name="stick",
+        type=mujoco.mjtGeom.mjGEOM_CAPSULE,
+        fromto=[0, 0, 0, length - inner / 2, 0, 0],
+        size=[0.012, 0, 0],
+        mass=0.12,
+        **common,
+    )
     half, t = inner / 2 + 0.004, 0.004
-    spoon.add_geom(name="cup_bottom", type=mujoco.mjtGeom.mjGEOM_BOX, pos=[length, 0, -t],
-                   size=[half, half, t], mass=0.03, **common)
+    spoon.add_geom(
+        name="cup_bottom",
+        type=mujoco.mjtGeom.mjGEOM_BOX,
+        pos=[length, 0, -t],
+        size=[half, half, t],
+        mass=0.03,
+        **common,
+    )
     for i, (dx, dy) in enumerate(((1, 0), (-1, 0), (0, 1), (0, -1))):
         size = [t, half, wall / 2] if dx else [half, t, wall / 2]
-        spoon.add_geom(name=f"cup_wall_{i}", type=mujoco.mjtGeom.mjGEOM_BOX,
-                       pos=[length + dx * half, dy * half, wall / 2], size=size, mass=0.005, **common)
+        spoon.add_geom(
+            name=f"cup_wall_{i}",
+            type=mujoco.mjtGeom.mjGEOM_BOX,
+            pos=[length + dx * half, dy * half, wall / 2],
+            size=size,
+            mass=0.005,
+            **common,
+        )
     spoon.add_site(name="cup", pos=[length, 0, physics.ball_radius], size=[0.005, 0.005, 0.005])
 
 
@@ -170,9 +215,16 @@ def _add_ball(world: mujoco.MjsBody, physics: PhysicsParams) -> None:
     ball = world.add_body(name="ball", pos=[0, 0, 0.05])
     ball.add_freejoint(name="ball")
     ball.add_geom(
-        name="ball", type=mujoco.mjtGeom.mjGEOM_SPHERE, size=[physics.ball_radius, 0, 0],
-        mass=physics.ball_mass, rgba=[0.9, 0.25, 0.1, 1], contype=_WORLD_BIT, conaffinity=0,
-        friction=[physics.friction, 0.005, 0.0001], condim=4, priority=1,
+        name="ball",
+        type=mujoco.mjtGeom.mjGEOM_SPHERE,
+        size=[physics.ball_radius, 0, 0],
+        mass=physics.ball_mass,
+        rgba=[0.9, 0.25, 0.1, 1],
+        contype=_WORLD_BIT,
+        conaffinity=0,
+        friction=[physics.friction, 0.005, 0.0001],
+        condim=4,
+        priority=1,
     )
 
 
@@ -185,8 +237,12 @@ def _add_basket(world: mujoco.MjsBody) -> None:
         p0 = [radius * np.cos(a0), radius * np.sin(a0), 0]
         p1 = [radius * np.cos(a1), radius * np.sin(a1), 0]
         basket.add_geom(type=mujoco.mjtGeom.mjGEOM_CAPSULE, fromto=p0 + p1, size=[0.01, 0, 0], **visual)
-    basket.add_geom(type=mujoco.mjtGeom.mjGEOM_CYLINDER, pos=[0, 0, -0.05], size=[0.075, 0.05, 0],
-                    **{**visual, "rgba": [0.2, 0.5, 0.95, 0.5]})
+    basket.add_geom(
+        type=mujoco.mjtGeom.mjGEOM_CYLINDER,
+        pos=[0, 0, -0.05],
+        size=[0.075, 0.05, 0],
+        **{**visual, "rgba": [0.2, 0.5, 0.95, 0.5]},
+    )
 
 
 def compile_model(physics: PhysicsParams) -> tuple[mujoco.MjModel, ModelIds]:

@@ -94,7 +94,9 @@ def start_configuration(layout: PlanarThrowLayout = DEFAULT_LAYOUT) -> np.ndarra
     return q
 
 
-def _pose_matrix(layout: PlanarThrowLayout, x: float, z: float, rot_y: float) -> tuple[np.ndarray, np.ndarray]:
+def _pose_matrix(
+    layout: PlanarThrowLayout, x: float, z: float, rot_y: float
+) -> tuple[np.ndarray, np.ndarray]:
     c, s = np.cos(rot_y), np.sin(rot_y)
     rotation = np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
     base = np.empty(9)
@@ -163,8 +165,10 @@ class ThrowSimulator:
             q, pe, oe = self.ik.solve(position, rotation, q, max_iters=25)
             worst_p, worst_o = max(worst_p, pe), max(worst_o, oe)
             if pe > IK_POSITION_TOL or oe > IK_ORIENTATION_TOL:
-                raise _Invalid("ik_failure", f"pose at t = {traj.times[k]:.3f} s unreachable "
-                               f"(IK error {pe:.3g} m, {oe:.3g} rad)")
+                raise _Invalid(
+                    "ik_failure",
+                    f"pose at t = {traj.times[k]:.3f} s unreachable (IK error {pe:.3g} m, {oe:.3g} rad)",
+                )
             q_knots[i] = q
         spline = CubicSpline(traj.times[knots], q_knots, axis=0, bc_type="clamped")
         q_ref, qd_ref = spline(traj.times), spline(traj.times, 1)
@@ -175,7 +179,10 @@ class ThrowSimulator:
 
     # -------------------------------------------------------------- execution
     def execute(
-        self, theta: np.ndarray, target: np.ndarray, rng: np.random.Generator | None = None,
+        self,
+        theta: np.ndarray,
+        target: np.ndarray,
+        rng: np.random.Generator | None = None,
         record: bool = False,
     ) -> ThrowResult:
         """Throw ``theta`` (already validated and inside the bounds) at ``target``."""
@@ -188,8 +195,10 @@ class ThrowSimulator:
         if velocity_ratio > 1.0:
             joint = int(np.argmax(np.max(np.abs(qd_ref) / VELOCITY_LIMITS, axis=0)))
             return _invalid_result(
-                "velocity_limit", f"{ARM_JOINTS[joint]} needs {velocity_ratio:.2f} x its velocity limit",
-                velocity_ratio=velocity_ratio, ik_error=ik_error,
+                "velocity_limit",
+                f"{ARM_JOINTS[joint]} needs {velocity_ratio:.2f} x its velocity limit",
+                velocity_ratio=velocity_ratio,
+                ik_error=ik_error,
             )
         p = self.physics
         ctrl = q_ref + (p.kv / p.kp) * qd_ref  # velocity feed-forward through the position servo
@@ -208,9 +217,12 @@ class ThrowSimulator:
             landing = self._find_landing(np.concatenate(states), target)
         states = np.concatenate(states)
         if not np.all(np.isfinite(states)) or np.abs(states[:, 1 + self._nq : -3]).max() > 1e3:
-            return _invalid_result("unstable", "the simulation diverged", velocity_ratio=velocity_ratio,
-                                   ik_error=ik_error)
-        return self._result(states, ctrl, q_ref, times, target, landing, velocity_ratio, ik_error, path, record)
+            return _invalid_result(
+                "unstable", "the simulation diverged", velocity_ratio=velocity_ratio, ik_error=ik_error
+            )
+        return self._result(
+            states, ctrl, q_ref, times, target, landing, velocity_ratio, ik_error, path, record
+        )
 
     def _run(self, state: np.ndarray, ctrl: np.ndarray) -> np.ndarray:
         """Roll out ``ctrl`` from ``state``; rows are the state after each step followed by the
@@ -218,8 +230,16 @@ class ThrowSimulator:
         n = len(ctrl)
         out = np.empty((1, n, len(state)))
         cup = np.empty((1, n, 3))
-        self._rollout.rollout([self.model], [self.data], state[None], ctrl[None], nstep=n,
-                              skip_checks=True, state=out, sensordata=cup)
+        self._rollout.rollout(
+            [self.model],
+            [self.data],
+            state[None],
+            ctrl[None],
+            nstep=n,
+            skip_checks=True,
+            state=out,
+            sensordata=cup,
+        )
         return np.concatenate([out[0], cup[0]], axis=1)
 
     def _ball(self, states: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -279,12 +299,19 @@ class ThrowSimulator:
                 "ball_position": ball.copy(),
             }
         return ThrowResult(
-            valid=valid, invalid_reason=reason, landing=point, error=error,
-            hit=bool(valid and error <= HIT_RADIUS), released=released,
+            valid=valid,
+            invalid_reason=reason,
+            landing=point,
+            error=error,
+            hit=bool(valid and error <= HIT_RADIUS),
+            released=released,
             release_time=release_index * dt if released else float("nan"),
             release_velocity=ball_vel[release_index, [0, 2]].copy(),
-            max_tracking_error=tracking, velocity_limit_ratio=velocity_ratio,
-            torque_saturation=saturation, ik_error=ik_error, n_physics_steps=len(states),
+            max_tracking_error=tracking,
+            velocity_limit_ratio=velocity_ratio,
+            torque_saturation=saturation,
+            ik_error=ik_error,
+            n_physics_steps=len(states),
             trajectory=trajectory,
         )
 
@@ -295,12 +322,22 @@ class _Invalid(Exception):
         self.reason, self.detail = reason, detail
 
 
-def _invalid_result(reason: str, detail: str, velocity_ratio: float = float("nan"),
-                    ik_error: float = float("nan")) -> ThrowResult:
+def _invalid_result(
+    reason: str, detail: str, velocity_ratio: float = float("nan"), ik_error: float = float("nan")
+) -> ThrowResult:
     nan2 = np.array([np.nan, np.nan])
     return ThrowResult(
-        valid=False, invalid_reason=f"{reason}: {detail}", landing=nan2, error=float("inf"), hit=False,
-        released=False, release_time=float("nan"), release_velocity=nan2, max_tracking_error=float("nan"),
-        velocity_limit_ratio=velocity_ratio, torque_saturation=float("nan"), ik_error=ik_error,
+        valid=False,
+        invalid_reason=f"{reason}: {detail}",
+        landing=nan2,
+        error=float("inf"),
+        hit=False,
+        released=False,
+        release_time=float("nan"),
+        release_velocity=nan2,
+        max_tracking_error=float("nan"),
+        velocity_limit_ratio=velocity_ratio,
+        torque_saturation=float("nan"),
+        ik_error=ik_error,
         n_physics_steps=0,
     )
