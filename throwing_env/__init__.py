@@ -15,9 +15,10 @@ from throwing_env.layout import PlanarPose, PlanarThrowLayout
 __all__ = ["CDMP", "CDMPConfig", "CDMPParams", "PlanarPose", "PlanarThrowLayout", "Trajectory"]
 __version__ = "0.1.0"
 
-register(id="throwing/TalosThrow-v0", entry_point="throwing_env.env:TalosThrowEnv", max_episode_steps=1)
+# No max_episode_steps: every step terminates, and a TimeLimit truncation at the same step
+# would make SB3 bootstrap a value that does not exist.
+register(id="throwing/TalosThrow-v0", entry_point="throwing_env.env:TalosThrowEnv")
 register(
     id="throwing/TalosThrowRealityGap-v0",
     entry_point="throwing_env.env:make_reality_gap_env",
-    max_episode_steps=1,
 )

@@ -23,7 +23,7 @@ INVALID_PENALTY = 4.0
 class TargetArea:
     """Targets (distance from the robot's base along x, height above the floor), in m."""
 
-    distance: tuple[float, float] = (1.0, 2.0)
+    distance: tuple[float, float] = (1.0, 1.9)
     height: tuple[float, float] = (0.2, 1.0)
 
     @property
@@ -90,7 +90,7 @@ class TalosThrowEnv(gym.Env):
     Wrap with ``gymnasium.wrappers.RescaleAction(env, -1, 1)`` for Stable-Baselines3.
 
     ## Observation space
-    ``Box([1.0, 0.2], [2.0, 1.0], (2,), float32)``: the target ``(distance, height)`` in m,
+    ``Box([1.0, 0.2], [1.9, 1.0], (2,), float32)``: the target ``(distance, height)`` in m,
     distance along x from the robot's base, height above the floor.
 
     ## Rewards
@@ -98,7 +98,9 @@ class TalosThrowEnv(gym.Env):
     the landing point, the point where the ball comes down through the target's height (or
     reaches the floor first). Throws that cannot be executed (IK failure, joint velocity limit,
     simulation instability) or whose ball never leaves the spoon get ``-4.0`` (``INVALID_PENALTY``)
-    and ``info["valid"] = False`` with the reason; their error and landing point are NaN.
+    and ``info["valid"] = False`` with the reason. Quantities a throw did not produce (the
+    error and landing point of an invalid throw, the release of a ball that stayed in the
+    cup) are ``inf``, never NaN, so infos compare equal and stack in vector envs.
 
     ## Starting state
     ``reset(seed=...)`` draws a target uniformly from the area; ``reset(options={"target":
@@ -199,11 +201,7 @@ class TalosThrowEnv(gym.Env):
         info = result.info()
         info["action_clipped"] = clipped
         info["target"] = self._target.copy()
-        if not result.valid:
-            info["error"] = float("nan")
-            reward = -INVALID_PENALTY
-        else:
-            reward = -float(result.error)
+        reward = -float(result.error) if result.valid else -INVALID_PENALTY
         if self.render_mode == "human":
             self.render()
         return self._target.astype(np.float32), reward, True, False, info

@@ -12,6 +12,7 @@ import functools
 
 import numpy as np
 import pinocchio as pin
+from scipy.linalg.lapack import dposv
 
 from throwing_env.robot import ARM_JOINTS, talos_urdf_path
 
@@ -44,6 +45,7 @@ class ArmIK:
         span = self.upper - self.lower
         self.pull_scale = (span.min() / span) ** 2
         self.damping, self.null_gain, self.tol = damping, null_gain, tol
+        self._diag = np.diag_indices(6)
 
     def forward(self, q: np.ndarray) -> pin.SE3:
         """Hand pose in the ``base_link`` frame."""
@@ -60,10 +62,12 @@ class ArmIK:
         err[:3] = position - current.translation
         err[3:] = pin.log3(rotation @ current.rotation.T)
         gram = jac @ jac.T
-        gram[np.diag_indices(6)] += self.damping
+        gram[self._diag] += self.damping
         pull = self.null_gain * self.pull_scale * (self.mid - q)
-        # dq = J+ err + (I - J+ J) pull, with the damped pseudo-inverse J+ = J^T (J J^T + l I)^-1
-        dq = pull + jac.T @ np.linalg.solve(gram, err - jac @ pull)
+        # dq = J+ err + (I - J+ J) pull, with the damped pseudo-inverse J+ = J^T (J J^T + l I)^-1;
+        # LAPACK's Cholesky solve directly: numpy.linalg.solve's overhead dominates at 6 x 6.
+        _, x, _ = dposv(gram, err - jac @ pull)
+        dq = pull + jac.T @ x
         q = np.clip(q + dq, self.lower, self.upper)
         return q, float(np.linalg.norm(err[:3])), float(np.linalg.norm(err[3:]))
 
@@ -74,12 +78,15 @@ class ArmIK:
         q0: np.ndarray,
         max_iters: int = 50,
         min_iters: int = 1,
+        tol: float | None = None,
     ) -> tuple[np.ndarray, float, float]:
-        """Iterate :meth:`step` from ``q0`` until within ``tol`` (after ``min_iters``)."""
+        """Iterate :meth:`step` from ``q0`` until within ``tol`` (m and rad; default the
+        solver's) after at least ``min_iters`` steps."""
+        tol = self.tol if tol is None else tol
         q = q0
         for i in range(max_iters):
             q_next, pe, oe = self.step(q, position, rotation)
-            if pe < self.tol and oe < self.tol and i >= min_iters:
+            if pe < tol and oe < tol and i >= min_iters:
                 return q, pe, oe
             q = q_next
         pe, oe = self.pose_error(q, position, rotation)

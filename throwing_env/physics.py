@@ -20,6 +20,8 @@ class PhysicsParams:
     """Position gain of the arm's joint actuators (Nm/rad)."""
     kv: float = 20.0
     """Velocity gain of the arm's joint actuators (Nm s/rad)."""
+    joint_damping: float = 1.0
+    """Viscous damping of each arm joint (Nm s/rad), as in the URDF."""
     ball_mass: float = 0.057
     """Ball mass (kg)."""
     ball_radius: float = 0.033
@@ -44,7 +46,7 @@ class PhysicsParams:
             value = getattr(self, name)
             if not (isinstance(value, int | float) and value > 0 and value < float("inf")):
                 raise ValueError(f"physics.{name} must be a positive finite number, got {value!r}")
-        for name in ("spoon_damping", "friction", "control_delay", "execution_noise"):
+        for name in ("joint_damping", "spoon_damping", "friction", "control_delay", "execution_noise"):
             value = getattr(self, name)
             if not (isinstance(value, int | float) and 0 <= value < float("inf")):
                 raise ValueError(f"physics.{name} must be a finite number >= 0, got {value!r}")
@@ -71,12 +73,13 @@ NOMINAL = PhysicsParams()
 #: seeded execution noise. See docs/environment.md for their measured effect.
 REALITY_GAP = dataclasses.replace(
     NOMINAL,
-    kp=320.0,  # softer position loop: more tracking lag
-    ball_mass=0.065,  # a heavier, larger ball
-    ball_radius=0.035,
-    spoon_stiffness=24.0,  # a softer, better damped spoon
-    spoon_damping=0.4,
+    kp=250.0,  # a softer position loop: more tracking lag
+    joint_damping=3.0,  # more joint friction than the URDF says
+    ball_mass=0.08,  # a heavier, larger ball
+    ball_radius=0.036,
+    spoon_stiffness=16.0,  # a softer, better damped spoon
+    spoon_damping=0.5,
     friction=0.8,
-    control_delay=0.008,  # 8 ms command latency
-    execution_noise=0.01,  # 1 % duration jitter, ~1 mrad reference wobble
+    control_delay=0.01,  # 10 ms command latency (shifts the open-loop throw in time only)
+    execution_noise=0.01,  # 1 % duration jitter, ~1 mrad reference wobble, per throw
 )

@@ -109,7 +109,7 @@ def build_spec(physics: PhysicsParams) -> mujoco.MjSpec:
 
     for name in ARM_JOINTS:
         joint = spec.joint(name)
-        joint.damping = [1.0, 0.0, 0.0]
+        joint.damping = [physics.joint_damping, 0.0, 0.0]
         act = spec.add_actuator(name=name, target=name, trntype=mujoco.mjtTrn.mjTRN_JOINT)
         act.set_to_position(kp=physics.kp, kv=physics.kv)
         act.ctrlrange = joint.range  # inside the joint range

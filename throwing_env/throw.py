@@ -23,14 +23,14 @@ from throwing_env.robot import ARM_JOINTS, compile_model
 #: The trajectory keeps running this long after tau while the primitive settles on its goal (s).
 SETTLE_TIME = 0.25
 #: Joint references come from IK at every this many control samples, cubic-spline interpolated.
-IK_STRIDE = 10
+IK_STRIDE = 16
 #: A throw whose IK misses a knot by more than this is invalid (m, rad).
 IK_POSITION_TOL, IK_ORIENTATION_TOL = 1e-3, 1e-2
 #: The ball counts as released once it is this far from the cup's rest point and stays out (m).
 RELEASE_DISTANCE = 0.06
 #: Longest simulated flight after the swing (s).
 MAX_FLIGHT_TIME = 3.0
-FLIGHT_CHUNK = 100  # physics steps simulated at a time while waiting for the landing
+FLIGHT_CHUNK = 150  # physics steps simulated at a time while waiting for the landing
 HIT_RADIUS = 0.09  # a hit is a landing error <= 0.09 m (paper, section 4.2)
 
 # URDF velocity limits of the arm joints (rad/s); MuJoCo's URDF import drops them.
@@ -156,13 +156,23 @@ class ThrowSimulator:
         traj = self.dmp.integrate(layout.to_full(theta), dt=self.dt, duration=tau + SETTLE_TIME)
         path = layout.planar_path(traj)
         n = len(traj.times)
-        knots = np.unique(np.r_[np.arange(0, n, IK_STRIDE), n - 1])
-        q = self.q_start.copy()
+        knots = np.unique(np.round(np.linspace(0, n - 1, int(np.ceil((n - 1) / IK_STRIDE)) + 1)).astype(int))
         q_knots = np.empty((len(knots), 7))
         worst_p = worst_o = 0.0
         for i, k in enumerate(knots):
             position, rotation = _pose_matrix(layout, *path[k])
-            q, pe, oe = self.ik.solve(position, rotation, q, max_iters=25)
+            # Warm start: the start pose, then linear extrapolation of the last two knots.
+            guess = (
+                self.q_start if i == 0 else q_knots[i - 1] if i == 1 else 2 * q_knots[i - 1] - q_knots[i - 2]
+            )
+            q, pe, oe = self.ik.solve(
+                position,
+                rotation,
+                np.clip(guess, self.ik.lower, self.ik.upper),
+                max_iters=25,
+                min_iters=0,
+                tol=1e-4,
+            )
             worst_p, worst_o = max(worst_p, pe), max(worst_o, oe)
             if pe > IK_POSITION_TOL or oe > IK_ORIENTATION_TOL:
                 raise _Invalid(
@@ -206,15 +216,18 @@ class ThrowSimulator:
             ctrl = np.vstack([np.repeat(ctrl[:1], self.delay_steps, axis=0), ctrl])[: len(ctrl)]
         ctrl = np.clip(ctrl, self.model.actuator_ctrlrange[:, 0], self.model.actuator_ctrlrange[:, 1])
 
+        # The swing, then the held end pose in chunks until the ball comes down.
         states = [self._run(self.initial_state, ctrl)]
         hold = np.repeat(ctrl[-1:], FLIGHT_CHUNK, axis=0)
-        landing = self._find_landing(np.concatenate(states), target)
-        max_chunks = int(np.ceil(MAX_FLIGHT_TIME / (FLIGHT_CHUNK * self.dt)))
+        landing = self._find_landing(states[0], target)
+        offset, max_chunks = 0, int(np.ceil(MAX_FLIGHT_TIME / (FLIGHT_CHUNK * self.dt)))
         for _ in range(max_chunks):
             if landing is not None:
                 break
+            offset += len(states[-1]) - 1  # the new chunk is searched together with the last state
             states.append(self._run(states[-1][-1, :-3], hold))
-            landing = self._find_landing(np.concatenate(states), target)
+            found = self._find_landing(np.concatenate([states[-2][-1:], states[-1]]), target)
+            landing = None if found is None else (found[0] + offset, found[1])
         states = np.concatenate(states)
         if not np.all(np.isfinite(states)) or np.abs(states[:, 1 + self._nq : -3]).max() > 1e3:
             return _invalid_result(
@@ -272,7 +285,7 @@ class ThrowSimulator:
         release_index = min(int(np.flatnonzero(near)[-1]) + 1 if near.any() else 0, len(states) - 1)
 
         if landing is None:
-            point, error = np.array([np.nan, np.nan]), np.inf
+            point, error = np.array([np.inf, np.inf]), np.inf
         else:
             k, frac = landing
             p = ball[k] + frac * (ball[k + 1] - ball[k])
@@ -305,7 +318,7 @@ class ThrowSimulator:
             error=error,
             hit=bool(valid and error <= HIT_RADIUS),
             released=released,
-            release_time=release_index * dt if released else float("nan"),
+            release_time=release_index * dt if released else float("inf"),
             release_velocity=ball_vel[release_index, [0, 2]].copy(),
             max_tracking_error=tracking,
             velocity_limit_ratio=velocity_ratio,
@@ -323,21 +336,21 @@ class _Invalid(Exception):
 
 
 def _invalid_result(
-    reason: str, detail: str, velocity_ratio: float = float("nan"), ik_error: float = float("nan")
+    reason: str, detail: str, velocity_ratio: float = float("inf"), ik_error: float = float("inf")
 ) -> ThrowResult:
-    nan2 = np.array([np.nan, np.nan])
+    missing = np.array([np.inf, np.inf])
     return ThrowResult(
         valid=False,
         invalid_reason=f"{reason}: {detail}",
-        landing=nan2,
+        landing=missing,
         error=float("inf"),
         hit=False,
         released=False,
-        release_time=float("nan"),
-        release_velocity=nan2,
-        max_tracking_error=float("nan"),
+        release_time=float("inf"),
+        release_velocity=missing,
+        max_tracking_error=float("inf"),
         velocity_limit_ratio=velocity_ratio,
-        torque_saturation=float("nan"),
+        torque_saturation=float("inf"),
         ik_error=ik_error,
         n_physics_steps=0,
     )

@@ -10,6 +10,7 @@ from pathlib import Path
 #: name -> (module with ``add_arguments(parser)`` and ``run(args) -> dict``, one-line help)
 BENCHMARKS: dict[str, tuple[str, str]] = {
     "cdmp": ("benchmarks.cdmp_speed", "CDMP integration: batched against one at a time"),
+    "env": ("benchmarks.env_speed", "environment throughput against the physics floor; batch API"),
 }
 
 

@@ -1,0 +1,225 @@
+"""The TALOS throwing environment: real MuJoCo, real pinocchio, real TALOS."""
+
+import pickle
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env
+
+import throwing_env  # noqa: F401
+from throwing_env.env import INVALID_PENALTY, TARGET_AREA, action_bounds
+from throwing_env.physics import NOMINAL, REALITY_GAP
+
+IDS = ["throwing/TalosThrow-v0", "throwing/TalosThrowRealityGap-v0"]
+INFO_KEYS = {
+    "valid",
+    "invalid_reason",
+    "landing",
+    "error",
+    "hit",
+    "released",
+    "release_time",
+    "release_velocity",
+    "max_tracking_error",
+    "velocity_limit_ratio",
+    "torque_saturation",
+    "ik_error",
+    "action_clipped",
+    "target",
+}
+
+
+@pytest.mark.parametrize("env_id", IDS)
+def test_gymnasium_check_env(env_id):
+    env = gym.make(env_id)
+    check_env(env.unwrapped, skip_render_check=True)
+
+
+def test_sb3_check_env_after_rescale():
+    from stable_baselines3.common.env_checker import check_env as sb3_check_env
+
+    env = gym.wrappers.RescaleAction(gym.make(IDS[0]), min_action=-1.0, max_action=1.0)
+    sb3_check_env(env, warn=True)
+    assert env.action_space.low.min() == -1.0 and env.action_space.dtype == np.float32
+
+
+def test_default_throw_lands_in_range_and_releases(default_throw):
+    env = gym.make(IDS[0])
+    obs, _ = env.reset(options={"target": (1.6, 0.5)})
+    np.testing.assert_allclose(obs, [1.6, 0.5])
+    _, reward, terminated, truncated, info = env.step(default_throw)
+    assert terminated and not truncated
+    assert INFO_KEYS <= set(info)
+    assert info["valid"] and info["released"], info["invalid_reason"]
+    # Documented: about 1.6 m away at 0.5 m height.
+    assert 1.45 < info["landing"][0] < 1.75 and info["landing"][1] == pytest.approx(0.5)
+    assert reward == pytest.approx(-info["error"])
+    assert info["error"] == pytest.approx(np.linalg.norm(info["landing"] - [1.6, 0.5]))
+    assert 0.3 < info["release_time"] < 0.8  # released by itself during the swing (tau = 0.8 s)
+    assert info["release_velocity"][0] > 1.0  # thrown forward
+    assert info["max_tracking_error"] < 0.05 and info["velocity_limit_ratio"] < 1.0
+    assert 0.0 <= info["torque_saturation"] <= 1.0
+
+
+def test_hit_flag_follows_the_error(default_throw):
+    env = gym.make(IDS[0])
+    env.reset(options={"target": (1.6, 0.5)})
+    landing = env.step(default_throw)[4]["landing"]
+    env.reset(options={"target": tuple(np.clip(landing, TARGET_AREA.low, TARGET_AREA.high))})
+    assert env.step(default_throw)[4]["hit"]
+    env.reset(options={"target": (1.0, 0.5)})
+    assert not env.step(default_throw)[4]["hit"]
+
+
+@pytest.mark.parametrize("env_id", IDS)
+def test_same_seed_and_action_give_identical_info(env_id):
+    results = []
+    for _ in range(2):
+        env = gym.make(env_id)
+        obs, _ = env.reset(seed=123)
+        env.action_space.seed(5)
+        action = env.action_space.sample()
+        results.append((obs, env.step(action)))
+    (obs_a, step_a), (obs_b, step_b) = results
+    np.testing.assert_array_equal(obs_a, obs_b)
+    assert step_a[1] == step_b[1]
+    for key in INFO_KEYS:
+        np.testing.assert_array_equal(step_a[4][key], step_b[4][key], err_msg=key)
+
+
+def test_reality_gap_lands_elsewhere_and_is_noisy(default_throw):
+    nominal, gap = gym.make(IDS[0]), gym.make(IDS[1])
+    landings = []
+    for env in (nominal, gap):
+        env.reset(seed=0, options={"target": (1.6, 0.5)})
+        landings.append(env.step(default_throw)[4]["landing"])
+    assert abs(landings[1][0] - landings[0][0]) > 0.03  # the gap matters
+    gap.reset(seed=1, options={"target": (1.6, 0.5)})
+    again = gap.step(default_throw)[4]["landing"]
+    assert 0 < abs(again[0] - landings[1][0]) < 0.1  # seeded throw-to-throw noise, small
+
+
+def test_physics_overrides():
+    env = gym.make(IDS[0], physics={"ball_mass": 0.08})
+    assert env.unwrapped.physics.ball_mass == 0.08
+    assert env.unwrapped.physics.kp == NOMINAL.kp
+    gap = gym.make(IDS[1], physics={"control_delay": 0.0})
+    assert gap.unwrapped.physics.control_delay == 0.0 and gap.unwrapped.physics.kp == REALITY_GAP.kp
+    with pytest.raises(ValueError, match="unknown physics parameter"):
+        gym.make(IDS[0], physics={"gravity": 1.0})
+    with pytest.raises(ValueError, match="ball_mass"):
+        gym.make(IDS[0], physics={"ball_mass": -1.0})
+
+
+def test_reset_draws_targets_in_area_and_checks_given_ones():
+    env = gym.make(IDS[0])
+    targets = np.array([env.reset(seed=s)[0] for s in range(20)])
+    assert np.all(targets >= TARGET_AREA.low) and np.all(targets <= TARGET_AREA.high)
+    assert len(np.unique(targets[:, 0])) == 20
+    np.testing.assert_array_equal(env.reset(seed=3)[0], env.reset(seed=3)[0])
+    with pytest.raises(ValueError, match="outside the target area"):
+        env.reset(options={"target": (5.0, 0.5)})
+    with pytest.raises(ValueError, match="two finite numbers"):
+        env.reset(options={"target": (np.nan, 0.5)})
+    with pytest.raises(ValueError, match="unknown reset option"):
+        env.reset(options={"tagret": (1.5, 0.5)})
+
+
+def test_bad_actions(default_throw):
+    env = gym.make(IDS[0])
+    env.reset(seed=0)
+    bad = np.array(default_throw, copy=True)
+    bad[4] = np.nan
+    with pytest.raises(ValueError, match="NaN or inf"):
+        env.step(bad)
+    bad[4] = np.inf
+    with pytest.raises(ValueError, match="NaN or inf"):
+        env.step(bad)
+    with pytest.raises(ValueError, match="shape"):
+        env.step(default_throw[:-1])
+    # Out of bounds: clipped and flagged, and it still throws.
+    far = np.array(default_throw, copy=True)
+    far[75] = 0.1  # tau below its 0.55 s bound
+    info = env.step(far)[4]
+    assert info["action_clipped"]
+    assert env.step(default_throw)[4]["action_clipped"] is False
+
+
+def test_invalid_throw_gets_penalty_and_next_reset_works(default_throw):
+    env = gym.make(IDS[0])
+    env.reset(seed=0)
+    low, high = action_bounds()
+    wild = np.array(default_throw, copy=True)
+    wild[50:75] = np.where(np.arange(25) % 2, high[50:75], low[50:75])  # jagged wrist rotation
+    wild[75] = 0.55
+    _, reward, terminated, _, info = env.step(wild)
+    assert terminated and not info["valid"]
+    assert reward == -INVALID_PENALTY
+    assert info["invalid_reason"].split(":")[0] in {"velocity_limit", "ik_failure", "unstable", "no_release"}
+    assert info["error"] == np.inf and np.all(info["landing"] == np.inf)
+    env.reset(options={"target": (1.6, 0.5)})
+    assert env.step(default_throw)[4]["valid"]
+
+
+def test_trajectory_on_request(default_throw):
+    env = gym.make(IDS[0])
+    env.reset(seed=0, options={"target": (1.6, 0.5), "record_trajectory": True})
+    info = env.step(default_throw)[4]
+    traj = info["trajectory"]
+    assert traj["qpos"].shape[0] == traj["time"].shape[0] == traj["ball_position"].shape[0]
+    assert traj["spoon_path"].shape[1] == 3 and traj["joint_reference"].shape[1] == 7
+    env.reset(seed=0, options={"target": (1.6, 0.5)})
+    assert "trajectory" not in env.step(default_throw)[4]
+
+
+def test_pickle_round_trip(default_throw):
+    env = gym.make(IDS[1])
+    env.reset(seed=4, options={"target": (1.4, 0.6)})
+    clone = pickle.loads(pickle.dumps(env))
+    a, b = env.step(default_throw)[4], clone.step(default_throw)[4]
+    np.testing.assert_array_equal(a["landing"], b["landing"])
+
+
+@pytest.mark.parametrize("vector_cls", [gym.vector.SyncVectorEnv, gym.vector.AsyncVectorEnv])
+def test_vector_envs_same_step_autoreset(vector_cls, default_throw):
+    envs = vector_cls(
+        [lambda: gym.make(IDS[0]) for _ in range(2)], autoreset_mode=gym.vector.AutoresetMode.SAME_STEP
+    )
+    try:
+        obs, _ = envs.reset(seed=[1, 2])
+        assert obs.shape == (2, 2) and obs.dtype == np.float32
+        actions = np.stack([default_throw, default_throw]).astype(np.float32)
+        for _ in range(2):
+            obs2, rewards, terminated, _, infos = envs.step(actions)
+            assert terminated.all() and np.all(np.isfinite(rewards))
+            assert infos["final_info"]["valid"].all()  # the throw's info; top level is the reset's
+            assert not np.array_equal(obs2, obs)  # a new target each step (same-step autoreset)
+            obs = obs2
+    finally:
+        envs.close()
+
+
+def test_batch_api_matches_env(default_throw):
+    from throwing_env.batch import throw_batch
+
+    thetas = np.stack([default_throw] * 3)
+    thetas[1, 75], thetas[2, 75] = 0.7, 1.0
+    targets = np.array([[1.6, 0.5], [1.8, 0.4], [1.2, 0.6]])
+    batch = throw_batch(thetas, targets, workers=2)
+    env = gym.make(IDS[0])
+    for theta, target, info in zip(thetas, targets, batch, strict=True):
+        env.reset(options={"target": target})
+        np.testing.assert_array_equal(env.step(theta)[4]["landing"], info["landing"])
+    with pytest.raises(ValueError, match="targets must be"):
+        throw_batch(thetas, targets[:2])
+
+
+def test_rgb_array_render_shows_the_throw(default_throw):
+    env = gym.make(IDS[0], render_mode="rgb_array", width=160, height=120)
+    env.reset(options={"target": (1.6, 0.5)})
+    before = env.render()
+    env.step(default_throw)
+    after = env.render()
+    assert before.shape == after.shape == (120, 160, 3) and before.dtype == np.uint8
+    assert np.abs(after.astype(int) - before.astype(int)).sum() > 0  # the arm moved, a path is drawn
