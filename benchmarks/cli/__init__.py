@@ -11,9 +11,9 @@ import argparse
 import sys
 from collections.abc import Sequence
 
-from benchmarks.cli import bench
+from benchmarks.cli import bench, throw
 
-COMMANDS = (bench,)
+COMMANDS = (throw, bench)
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -11,6 +11,7 @@ from pathlib import Path
 BENCHMARKS: dict[str, tuple[str, str]] = {
     "cdmp": ("benchmarks.cdmp_speed", "CDMP integration: batched against one at a time"),
     "env": ("benchmarks.env_speed", "environment throughput against the physics floor; batch API"),
+    "reach": ("benchmarks.reachability", "target-area reachability (n x n grid) and the reality gap effect"),
 }
 
 

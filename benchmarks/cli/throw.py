@@ -1,0 +1,101 @@
+"""``talos-throw throw``: one throw at a target, printed, optionally filmed."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import numpy as np
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    parser = subparsers.add_parser(
+        "throw", help="throw once at a target and print the result", description=__doc__
+    )
+    parser.add_argument(
+        "--target",
+        nargs=2,
+        type=float,
+        metavar=("D", "H"),
+        required=True,
+        help="target distance from the robot's base and height above the floor (m)",
+    )
+    parser.add_argument("--env", default="throwing/TalosThrow-v0", help="environment id")
+    parser.add_argument(
+        "--params",
+        type=Path,
+        metavar="FILE",
+        help="76 throw parameters (.npy, or .json list); default: the default throw",
+    )
+    parser.add_argument("--seed", type=int, default=0, help="seed (execution noise of the reality-gap env)")
+    parser.add_argument("--video", type=Path, metavar="PATH", help="save the throw as .gif or .mp4")
+    parser.add_argument("--json", type=Path, metavar="PATH", help="write the result as JSON")
+    parser.set_defaults(handler=_run)
+
+
+def load_params(path: Path) -> np.ndarray:
+    if not path.is_file():
+        raise FileNotFoundError(f"parameter file {path} does not exist")
+    if path.suffix == ".npy":
+        return np.load(path)
+    if path.suffix == ".json":
+        return np.asarray(json.loads(path.read_text()), dtype=float)
+    raise ValueError(f"parameter file must be .npy or .json, got {path.name!r}")
+
+
+def _finite_or_none(value):
+    if isinstance(value, float):
+        return value if np.isfinite(value) else None
+    if isinstance(value, list):
+        return [_finite_or_none(v) for v in value]
+    return value
+
+
+def _run(args: argparse.Namespace) -> int:
+    import gymnasium as gym
+
+    import throwing_env  # noqa: F401  (registers the ids)
+    from throwing_env.env import default_throw
+    from throwing_env.io import write_json_atomic
+
+    theta = default_throw() if args.params is None else load_params(args.params)
+    render_mode = "rgb_array" if args.video else None
+    env = gym.make(args.env, render_mode=render_mode)
+    env.reset(seed=args.seed, options={"target": tuple(args.target), "record_trajectory": bool(args.video)})
+    _, reward, _, _, info = env.step(theta)
+    summary = {
+        "env": args.env,
+        "target": list(args.target),
+        "valid": info["valid"],
+        "invalid_reason": info["invalid_reason"],
+        "landing": info["landing"].tolist(),
+        "error_m": info["error"],
+        "hit": info["hit"],
+        "reward": reward,
+        "release_time_s": info["release_time"],
+        "release_velocity_mps": info["release_velocity"].tolist(),
+        "max_tracking_error_rad": info["max_tracking_error"],
+        "velocity_limit_ratio": info["velocity_limit_ratio"],
+        "torque_saturation": info["torque_saturation"],
+        "action_clipped": info["action_clipped"],
+    }
+    # JSON has no inf: quantities a throw did not produce become null.
+    summary = {k: _finite_or_none(v) for k, v in summary.items()}
+    if info["valid"]:
+        d, h = info["landing"]
+        print(
+            f"landed at distance {d:.3f} m, height {h:.3f} m: error {info['error']:.3f} m "
+            f"({'hit' if info['hit'] else 'miss'}); released at {info['release_time']:.3f} s"
+        )
+    else:
+        print(f"invalid throw: {info['invalid_reason']}")
+    print(json.dumps(summary, indent=2))
+    if args.json:
+        write_json_atomic(args.json, summary)
+    if args.video:
+        from throwing_env.rendering import save_throw_video
+
+        print(f"saved {save_throw_video(env.unwrapped, args.video)}")
+    env.close()
+    return 0
