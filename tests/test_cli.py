@@ -1,0 +1,56 @@
+"""The talos-throw command line, called as a user would."""
+
+import json
+import subprocess
+import sys
+
+import imageio.v3 as iio
+import pytest
+
+from benchmarks.cli import main
+
+
+def test_help_lists_subcommands():
+    out = subprocess.run(
+        [sys.executable, "-m", "benchmarks.cli", "--help"], capture_output=True, text=True, check=True
+    ).stdout
+    assert "throw" in out and "bench" in out
+
+
+def test_throw_prints_result_and_saves_video(tmp_path, capsys):
+    gif, result = tmp_path / "throw.gif", tmp_path / "throw.json"
+    assert main(["throw", "--target", "1.6", "0.5", "--video", str(gif), "--json", str(result)]) == 0
+    summary = json.loads(result.read_text())
+    assert summary["valid"] and summary["hit"]
+    assert summary["error_m"] < 0.09
+    assert "landed at distance" in capsys.readouterr().out
+    frames = iio.imread(gif, index=None)
+    assert frames.ndim == 4 and frames.shape[0] > 20  # a film of the throw, not one picture
+
+
+def test_throw_rejects_target_outside_area(capsys):
+    assert main(["throw", "--target", "5", "0.5"]) == 2
+    assert "outside the target area" in capsys.readouterr().err
+
+
+def test_throw_with_parameter_file(tmp_path):
+    import numpy as np
+
+    from throwing_env.env import default_throw
+
+    theta = np.array(default_throw())
+    theta[-1] = 1.0
+    path = tmp_path / "theta.json"
+    path.write_text(json.dumps(theta.tolist()))
+    out = tmp_path / "out.json"
+    assert main(["throw", "--target", "1.2", "0.5", "--params", str(path), "--json", str(out)]) == 0
+    assert json.loads(out.read_text())["landing"][0] == pytest.approx(1.21, abs=0.05)
+
+
+def test_bench_cdmp_writes_keys(tmp_path):
+    path = tmp_path / "cdmp.json"
+    assert main(["bench", "cdmp", "--n", "50", "--repeat", "1", "--json", str(path)]) == 0
+    result = json.loads(path.read_text())
+    for key in ("per_trajectory_ms_batched", "per_trajectory_ms_loop", "batch_speedup"):
+        assert result[key] > 0
+    assert result["max_abs_difference_m"] < 1e-9
