@@ -3,6 +3,8 @@
 Both runs integrate the same parameter vectors at the same time step in the same process
 (best of ``--repeat`` runs each); ``batch_speedup`` is loop time over batched time, and
 ``max_abs_difference_m`` the largest position difference between the two.
+``output_memory_ms_per_trajectory`` is the time to allocate and fill as many floats as the
+batch returns: a floor under ``per_trajectory_ms_batched`` that no integrator can beat.
 """
 
 from __future__ import annotations
@@ -55,6 +57,21 @@ def run(args: argparse.Namespace) -> dict:
     t_batched, batched = best_time(lambda: dmp.integrate(params, dt=args.dt))
     t_loop, singles = best_time(lambda: [dmp.integrate(layout.to_full(t), dt=args.dt) for t in thetas])
 
+    # What merely allocating and filling the batch's outputs costs on this machine (page
+    # faults dominate in some sandboxes): the floor under per_trajectory_ms_batched.
+    out_floats = sum(
+        getattr(batched, k).size
+        for k in (
+            "positions",
+            "quaternions",
+            "velocities",
+            "accelerations",
+            "angular_velocities",
+            "angular_accelerations",
+        )
+    )
+    t_memory, _ = best_time(lambda: np.ones(out_floats))
+
     worst = max(
         float(np.abs(one.positions - batched.positions[i, : one.n_samples]).max())
         for i, one in enumerate(singles)
@@ -65,5 +82,6 @@ def run(args: argparse.Namespace) -> dict:
         "per_trajectory_ms_batched": 1e3 * t_batched / args.n,
         "per_trajectory_ms_loop": 1e3 * t_loop / args.n,
         "batch_speedup": t_loop / t_batched,
+        "output_memory_ms_per_trajectory": 1e3 * t_memory / args.n,
         "max_abs_difference_m": worst,
     }

@@ -243,16 +243,36 @@ class CDMP:
         k = 2.0 if self.config.width_rule == "gaussian" else 1.0
         widths = k / spacing**2
         self.widths = np.append(widths, widths[-1])
+        c, h = self.centres, self.widths
+        self._exponent = np.stack([-h, 2.0 * h * c, -h * c * c])  # -h (x - c)^2 = [x^2, x, 1] @ this
 
     @property
     def n_basis(self) -> int:
         return self.config.n_basis
 
+    def _scaled_rbf(self, x: np.ndarray) -> np.ndarray:
+        """``Psi_i(x) = exp(-h_i (x - c_i)^2)`` up to a common factor per phase, ``(..., N)``.
+
+        Only ratios of basis functions matter (the forcing term is normalised). Between the
+        first and last centre some term has an exponent >= -0.5; below the last centre (after
+        ``t = tau``) all may be tiny, so there the exponents are shifted to a maximum of 0.
+        Then the exponent is floored at -60: the dropped ``exp(-60)`` ~ 1e-26 is far below
+        float64 precision next to the largest term, and the floor spares ``exp`` its very
+        slow underflow to denormals. The exponent is expanded to ``[x^2, x, 1] @ C``, one
+        matrix product.
+        """
+        arg = np.stack([x * x, x, np.ones_like(x)], axis=-1) @ self._exponent
+        late = x < self.centres[-1]
+        if np.any(late):
+            arg[late] -= arg[late].max(axis=-1, keepdims=True)
+        np.maximum(arg, -60.0, out=arg)
+        return np.exp(arg, out=arg)
+
     def basis(self, phase: np.ndarray) -> np.ndarray:
         """Forcing-term regressors ``x Psi_i(x) / sum_j Psi_j(x)``, shape ``(..., N)``."""
-        x = np.asarray(phase, dtype=float)[..., None]
-        psi = np.exp(-self.widths * (x - self.centres) ** 2)
-        return psi * x / psi.sum(axis=-1, keepdims=True)
+        x = np.asarray(phase, dtype=float)
+        psi = self._scaled_rbf(x)
+        return psi * (x / psi.sum(axis=-1))[..., None]
 
     # ------------------------------------------------------------------ fitting
     def fit(
@@ -417,21 +437,14 @@ class CDMP:
         return Trajectory(np.arange(steps) * dt, *out, n_samples=n_samples[0] if single else n_samples)
 
     def _forcing(self, phase: np.ndarray, weights: np.ndarray) -> np.ndarray:
-        """Forcing terms ``(B, T, D)`` for phases ``(B, T)`` and weights ``(B, N, D)``.
-
-        The exponent ``-h_i (x - c_i)^2`` is expanded to ``[x^2, x, 1] @ C`` so one matrix
-        product gives all of it, and the work runs a few primitives at a time so that the
-        ``(B, T, N)`` basis never exists at once.
-        """
+        """Forcing terms ``(B, T, D)`` for phases ``(B, T)`` and weights ``(B, N, D)``, a few
+        primitives at a time so that the ``(B, T, N)`` basis never exists at once."""
         batch, steps = phase.shape
-        c, h = self.centres, self.widths
-        coefficients = np.stack([-h, 2.0 * h * c, -h * c * c])  # (3, N)
         out = np.empty((batch, steps, weights.shape[-1]))
         chunk = max(1, _CHUNK_ELEMENTS // (steps * self.n_basis))
         for lo in range(0, batch, chunk):
             x = phase[lo : lo + chunk]
-            psi = np.stack([x * x, x, np.ones_like(x)], axis=-1) @ coefficients
-            np.exp(psi, out=psi)
+            psi = self._scaled_rbf(x)
             scale = x / psi.sum(axis=-1)
             out[lo : lo + chunk] = np.matmul(psi, weights[lo : lo + chunk]) * scale[..., None]
         return out
