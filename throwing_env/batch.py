@@ -26,13 +26,14 @@ def throw_batch(
     workers: int | None = None,
     seed: int | None = None,
     progress: Callable[[int], None] | None = None,
+    first_index: int = 0,
 ) -> list[dict]:
     """Execute ``thetas`` ``(B, 76)`` at ``targets`` ``(B, 2)``; returns one info dict per throw.
 
     Actions are checked like ``env.step`` (NaN/inf or wrong shape: ``ValueError``; out of
     bounds: clipped and flagged). ``workers`` defaults to the number of CPUs. With execution
-    noise, throw ``i`` uses ``numpy.random.default_rng([seed, i])``, so results do not depend on
-    the number of workers. ``progress(n)`` is called after each finished throw.
+    noise, throw ``i`` uses ``numpy.random.default_rng([seed, first_index + i])``, so results do
+    not depend on the number of workers, nor on how a long job is split into calls. ``progress(n)`` is called after each finished throw.
     """
     thetas = DEFAULT_LAYOUT.validate(np.atleast_2d(np.asarray(thetas, dtype=float)))
     targets = np.atleast_2d(np.asarray(targets, dtype=float))
@@ -48,7 +49,7 @@ def throw_batch(
         sim = getattr(local, "sim", None)
         if sim is None:
             sim = local.sim = ThrowSimulator(physics)
-        rng = np.random.default_rng([seed if seed is not None else 0, i])
+        rng = np.random.default_rng([seed if seed is not None else 0, first_index + i])
         info = sim.execute(clipped[i], targets[i], rng=rng).info()
         info["action_clipped"] = bool(was_clipped[i])
         info["target"] = targets[i].copy()

@@ -11,9 +11,9 @@ import argparse
 import sys
 from collections.abc import Sequence
 
-from benchmarks.cli import bench, throw
+from benchmarks.cli import bench, data, throw
 
-COMMANDS = (throw, bench)
+COMMANDS = (throw, data, bench)
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -1,0 +1,84 @@
+"""``talos-throw data``: build and report the throw databases (D_AE, D_s, D_r, D_g)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    parser = subparsers.add_parser("data", help="build or report the throw databases", description=__doc__)
+    sub = parser.add_subparsers(dest="action", required=True, metavar="ACTION")
+    build = sub.add_parser("build", help="build the databases and GPRs (resumes an interrupted build)")
+    build.add_argument("--out", type=Path, default=Path("data"), help="output folder (default ./data)")
+    build.add_argument("--only", choices=["D_AE", "D_s", "D_r", "D_g"], help="rebuild one database")
+    build.add_argument("--workers", type=int, default=None, help="threads (default: all CPUs)")
+    build.add_argument("--seed", type=int, default=0)
+    build.add_argument("--n-ae", type=int, default=800, help="throws in D_AE (default 800)")
+    build.set_defaults(handler=_build)
+    report = sub.add_parser("report", help="landing errors of the GPR throws; Figure-4 picture")
+    report.add_argument(
+        "dir",
+        nargs="?",
+        type=Path,
+        default=None,
+        help="database folder (default: the databases shipped with the package)",
+    )
+    report.add_argument("--json", type=Path, metavar="PATH", help="also write the results as JSON")
+    report.add_argument(
+        "--figure",
+        type=Path,
+        default=Path("databases.png"),
+        help="where to save the picture of the databases' targets (default databases.png)",
+    )
+    report.add_argument("--targets", type=int, default=50, help="held-out targets (default 50)")
+    report.add_argument("--workers", type=int, default=None)
+    report.set_defaults(handler=_report)
+
+
+def _build(args: argparse.Namespace) -> int:
+    from tqdm import tqdm
+
+    from latent_wrappers.databases import BuildConfig, build_all
+
+    if args.n_ae < 10:
+        raise ValueError(f"--n-ae must be >= 10, got {args.n_ae}")
+    start = time.perf_counter()
+    built = build_all(
+        args.out,
+        BuildConfig(n_ae=args.n_ae, seed=args.seed),
+        only=args.only,
+        workers=args.workers,
+        progress_factory=lambda name, total: tqdm(total=total, desc=f"{name} throws", unit="throw"),
+    )
+    for name, db in built.items():
+        extra = (
+            f", yield {db.metadata['yield_in_area']:.0%} of candidates"
+            if "yield_in_area" in db.metadata
+            else ""
+        )
+        print(f"{name}: {len(db)} throws{extra}")
+    print(f"built into {args.out} in {time.perf_counter() - start:.1f} s")
+    return 0
+
+
+def _report(args: argparse.Namespace) -> int:
+    from latent_wrappers.evaluation import evaluate, plot_databases
+    from throwing_env.io import write_json_atomic
+
+    results = evaluate(args.dir, n_targets=args.targets, workers=args.workers)
+    print(f"{'case':<15}{'median (m)':>12}{'p90 (m)':>10}{'hit rate':>10}{'invalid':>9}")
+    for key, stats in results.items():
+        if key == "held_out_targets":
+            continue
+        print(
+            f"{key:<15}{stats['median_error_m']:>12.3f}{stats['p90_error_m']:>10.3f}"
+            f"{stats['hit_rate']:>10.2f}{stats['n_invalid']:>9d}"
+        )
+    print(f"saved {plot_databases(args.figure, args.dir)}")
+    if args.json:
+        write_json_atomic(args.json, json.loads(json.dumps(results).replace("Infinity", "null")))
+        print(f"wrote {args.json}")
+    return 0

@@ -1,0 +1,324 @@
+"""The paper's four throw databases (section 3.3), their storage and how they are built.
+
+- ``D_AE``: 800 simulated throws of the throw family on ``TalosThrow-v0`` with their landing
+  points (eq. 8);
+- ``D_s`` ("simulated"): the GPR trained on ``D_AE`` evaluated at a 25 x 25 grid over the
+  target area (eq. 9-10);
+- ``D_r`` ("real"): 25 throws spread over the area, executed on the reality-gap env that
+  stands in for the real robot, with their measured landing points (eq. 11);
+- ``D_g`` ("generalised"): the GPR trained on ``D_r`` evaluated at the same 625 targets
+  (eq. 12-13).
+
+Each is a :class:`ThrowDatabase` of ``(theta, q)`` pairs stored in the format of
+:mod:`latent_wrappers.storage`. Executed builds checkpoint after every batch of throws and
+resume from the checkpoint, redoing no finished throw.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import importlib.resources
+import os
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from latent_wrappers import storage
+from latent_wrappers.generator import ThrowFamily
+from latent_wrappers.gpr import ThrowGPR
+from throwing_env.env import TARGET_AREA
+from throwing_env.physics import NOMINAL, REALITY_GAP, PhysicsParams
+
+DATABASES = ("D_AE", "D_s", "D_r", "D_g")
+GPRS = {"D_s": "gpr_ae", "D_g": "gpr_real"}  # database made by a GPR -> that GPR's file name
+#: The three targets the paper's real-robot RL runs start from (section 4.2, Figure 4).
+RL_QUERIES = np.array([[1.2, 0.4], [1.45, 0.75], [1.75, 0.5]])
+
+
+def data_dir() -> Path:
+    """Folder of the databases and GPRs shipped with the package."""
+    return Path(str(importlib.resources.files("latent_wrappers") / "data"))
+
+
+@dataclass
+class ThrowDatabase:
+    """``(theta, q)`` pairs: throw parameters ``(n, 76)`` and targets or landing points ``(n, 2)``."""
+
+    name: str
+    theta: np.ndarray
+    q: np.ndarray
+    metadata: dict[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        self.theta, self.q = np.asarray(self.theta, dtype=float), np.asarray(self.q, dtype=float)
+        if self.theta.ndim != 2 or self.q.shape != (len(self.theta), 2):
+            raise ValueError(
+                f"database {self.name}: theta {self.theta.shape} and q {self.q.shape} do not pair up"
+            )
+
+    def __len__(self) -> int:
+        return len(self.theta)
+
+    def save(self, path: str | os.PathLike) -> Path:
+        return storage.save(
+            path, "throw_database", {"theta": self.theta, "q": self.q}, {"name": self.name, **self.metadata}
+        )
+
+    @classmethod
+    def load(cls, path: str | os.PathLike) -> ThrowDatabase:
+        arrays, meta = storage.load(path, "throw_database")
+        if set(arrays) != {"theta", "q"}:
+            raise ValueError(f"{path} lacks theta or q arrays")
+        return cls(meta["name"], arrays["theta"], arrays["q"], meta)
+
+
+def load_database(name: str, directory: str | os.PathLike | None = None) -> ThrowDatabase:
+    if name not in DATABASES:
+        raise ValueError(f"unknown database {name!r}; choose one of {DATABASES}")
+    return ThrowDatabase.load(Path(directory or data_dir()) / f"{name}.npz")
+
+
+def load_gpr(name: str, directory: str | os.PathLike | None = None) -> ThrowGPR:
+    """``"gpr_ae"`` (trained on ``D_AE``) or ``"gpr_real"`` (trained on ``D_r``)."""
+    if name not in GPRS.values():
+        raise ValueError(f"unknown GPR {name!r}; choose one of {sorted(GPRS.values())}")
+    return ThrowGPR.load(Path(directory or data_dir()) / f"{name}.npz")
+
+
+@dataclass(frozen=True)
+class BuildConfig:
+    """Sizes and seeds of a database build (defaults: the paper's sizes)."""
+
+    n_ae: int = 800
+    """Throws in D_AE."""
+    grid: int = 25
+    """D_s and D_g hold the GPRs' throws for a grid x grid of targets."""
+    real_grid: int = 5
+    """D_r holds real_grid x real_grid throws."""
+    seed: int = 0
+    """Seeds the throw family and the reality gap's execution noise."""
+    batch: int = 64
+    """Throws executed between two checkpoints."""
+    kernel: str = "rbf"
+    """GPR kernel ("rbf" or "paper")."""
+    family: ThrowFamily = ThrowFamily()
+    """How D_AE's candidate throws are drawn."""
+
+
+def _physics_meta(env_id: str, physics: PhysicsParams) -> dict[str, Any]:
+    return {"env_id": env_id, "physics": physics.as_dict()}
+
+
+def execute_resumable(
+    path: Path,
+    candidates: Callable[[int, int], tuple[np.ndarray, np.ndarray]],
+    accept: Callable[[dict], bool],
+    n_wanted: int,
+    physics: PhysicsParams,
+    config: BuildConfig,
+    workers: int | None = None,
+    progress: Callable[[int], None] | None = None,
+    max_candidates: int | None = None,
+) -> tuple[np.ndarray, np.ndarray, dict[str, Any]]:
+    """Execute candidates in batches until ``n_wanted`` are accepted, checkpointing to
+    ``path`` (atomically) after each batch; an existing checkpoint of the same job resumes.
+
+    Returns the accepted parameters, their landing points and ``{"tried", "valid"}`` counts.
+    """
+    from throwing_env.batch import throw_batch
+
+    job = {"config": repr(config), "physics": physics.as_dict(), "n_wanted": n_wanted}
+    theta, q, tried, valid = np.empty((0, 76)), np.empty((0, 2)), 0, 0
+    if path.exists():
+        arrays, meta = storage.load(path, "checkpoint")
+        if meta.get("job") != job:
+            raise ValueError(f"checkpoint {path} belongs to another build; delete it to start over")
+        theta, q, tried, valid = arrays["theta"], arrays["q"], meta["tried"], meta["valid"]
+        if progress is not None:
+            progress(len(theta))
+    limit = max_candidates or 20 * n_wanted
+    while len(theta) < n_wanted:
+        if tried >= limit:
+            raise RuntimeError(f"only {len(theta)} of {n_wanted} throws accepted after {tried} candidates")
+        stop = tried + config.batch
+        cand_theta, cand_target = candidates(tried, stop)
+        infos = throw_batch(
+            cand_theta, cand_target, physics=physics, workers=workers, seed=config.seed, first_index=tried
+        )
+        ok = [i for i, info in enumerate(infos) if info["valid"] and accept(info)]
+        valid += sum(info["valid"] for info in infos)
+        ok = ok[: n_wanted - len(theta)]
+        theta = np.vstack([theta, cand_theta[ok]])
+        q = np.vstack([q, np.array([infos[i]["landing"] for i in ok]).reshape(-1, 2)])
+        tried = stop
+        storage.save(
+            path, "checkpoint", {"theta": theta, "q": q}, {"job": job, "tried": tried, "valid": valid}
+        )
+        if progress is not None:
+            progress(len(ok))
+    return theta, q, {"tried": tried, "valid": valid}
+
+
+def grid_targets(n: int) -> np.ndarray:
+    """An n x n grid of targets strictly inside the area (cell centres), so the grid lies
+    in between the edges and between D_AE's random targets."""
+    d0, d1 = TARGET_AREA.distance
+    h0, h1 = TARGET_AREA.height
+    d = d0 + (np.arange(n) + 0.5) * (d1 - d0) / n
+    h = h0 + (np.arange(n) + 0.5) * (h1 - h0) / n
+    dd, hh = np.meshgrid(d, h, indexing="ij")
+    return np.stack([dd.ravel(), hh.ravel()], axis=-1)
+
+
+def build_ae(out: Path, config: BuildConfig, workers: int | None = None, progress=None) -> ThrowDatabase:
+    family = config.family
+
+    def in_area(info: dict) -> bool:
+        return TARGET_AREA.distance[0] <= info["landing"][0] <= TARGET_AREA.distance[1]
+
+    theta, q, counts = execute_resumable(
+        out / "D_AE.partial.npz",
+        lambda a, b: family.candidates(config.seed, a, b),
+        in_area,
+        config.n_ae,
+        NOMINAL,
+        config,
+        workers,
+        progress,
+    )
+    meta = {
+        **_physics_meta("throwing/TalosThrow-v0", NOMINAL),
+        "seed": config.seed,
+        "family": dataclasses.asdict(family),
+        "candidates_tried": counts["tried"],
+        "candidates_valid": counts["valid"],
+        "yield_in_area": config.n_ae / counts["tried"],
+        "q_is": "landing point (distance, height) in m",
+    }
+    return ThrowDatabase("D_AE", theta, q, meta)
+
+
+def generalise(source: ThrowDatabase, name: str, config: BuildConfig) -> tuple[ThrowGPR, ThrowDatabase]:
+    """Train the GPR on ``source`` and evaluate it at the grid targets (D_s, D_g)."""
+    gpr = ThrowGPR(kernel=config.kernel, seed=config.seed).fit(source.q, source.theta, source=source.name)
+    targets = grid_targets(config.grid)
+    meta = {
+        "generalised_from": source.name,
+        "kernel": repr(gpr.kernel),
+        "grid": config.grid,
+        "q_is": "target (distance, height) in m; throws are GPR predictions, not executed",
+    }
+    return gpr, ThrowDatabase(name, gpr.predict(targets), targets, meta)
+
+
+def build_real(
+    gpr_ae: ThrowGPR, out: Path, config: BuildConfig, workers: int | None = None, progress=None
+) -> ThrowDatabase:
+    """25 throws "programmed" in simulation (the D_AE GPR's throws for a jittered 5 x 5 grid)
+    and executed on the reality-gap env; q is where they really landed."""
+    base = grid_targets(config.real_grid)
+    cell = (
+        np.diff(TARGET_AREA.distance)[0] / config.real_grid,
+        np.diff(TARGET_AREA.height)[0] / config.real_grid,
+    )
+
+    def candidates(start: int, stop: int) -> tuple[np.ndarray, np.ndarray]:
+        targets = []
+        for i in range(start, stop):  # candidate i aims at grid cell i % 25, jittered inside it
+            rng = np.random.default_rng([config.seed, 7, i])
+            targets.append(base[i % len(base)] + rng.uniform(-0.3, 0.3, 2) * cell)
+        targets = np.array(targets)
+        return gpr_ae.predict(targets), targets
+
+    theta, q, counts = execute_resumable(
+        out / "D_r.partial.npz",
+        candidates,
+        lambda info: True,
+        config.real_grid**2,
+        REALITY_GAP,
+        dataclasses.replace(config, batch=config.real_grid**2),
+        workers,
+        progress,
+    )
+    meta = {
+        **_physics_meta("throwing/TalosThrowRealityGap-v0", REALITY_GAP),
+        "seed": config.seed,
+        "candidates_tried": counts["tried"],
+        "candidates_valid": counts["valid"],
+        "q_is": "measured landing point (distance, height) in m",
+    }
+    return ThrowDatabase("D_r", theta, q, meta)
+
+
+def build_all(
+    out: str | os.PathLike,
+    config: BuildConfig = BuildConfig(),
+    only: str | None = None,
+    workers: int | None = None,
+    progress_factory=None,
+) -> dict[str, ThrowDatabase]:
+    """Build the four databases (and the two GPRs) into ``out``; ``only`` rebuilds one, using
+    the others already in ``out``. Finished files are kept; partial builds resume."""
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    if only is not None and only not in DATABASES:
+        raise ValueError(f"unknown database {only!r}; choose one of {DATABASES}")
+    wanted = DATABASES if only is None else (only,)
+    built: dict[str, ThrowDatabase] = {}
+
+    def bar(name: str, total: int):
+        return progress_factory(name, total) if progress_factory else None
+
+    def get(name: str) -> ThrowDatabase:
+        if name in built:
+            return built[name]
+        path = out / f"{name}.npz"
+        if name not in wanted and path.exists():
+            built[name] = ThrowDatabase.load(path)
+            return built[name]
+        if name == "D_AE":
+            with _maybe(bar("D_AE", config.n_ae)) as progress:
+                db = build_ae(out, config, workers, progress)
+        elif name == "D_s":
+            gpr, db = generalise(get("D_AE"), "D_s", config)
+            gpr.save(out / "gpr_ae.npz")
+        elif name == "D_r":
+            with _maybe(bar("D_r", config.real_grid**2)) as progress:
+                db = build_real(
+                    ThrowGPR.load(out / "gpr_ae.npz")
+                    if (out / "gpr_ae.npz").exists()
+                    else generalise(get("D_AE"), "D_s", config)[0],
+                    out,
+                    config,
+                    workers,
+                    progress,
+                )
+        else:
+            gpr, db = generalise(get("D_r"), "D_g", config)
+            gpr.save(out / "gpr_real.npz")
+        db.save(path)
+        (out / f"{name}.partial.npz").unlink(missing_ok=True)
+        built[name] = db
+        return db
+
+    for name in DATABASES:
+        if name in wanted:
+            get(name)
+    return built
+
+
+class _maybe:
+    """Context manager around an optional tqdm bar; yields its ``update`` or ``None``."""
+
+    def __init__(self, bar) -> None:
+        self.bar = bar
+
+    def __enter__(self):
+        return None if self.bar is None else self.bar.update
+
+    def __exit__(self, *exc) -> None:
+        if self.bar is not None:
+            self.bar.close()

@@ -1,0 +1,105 @@
+"""Landing errors of GPR throws (paper eq. 17), and the Figure-4-style picture of the databases."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import numpy as np
+
+from latent_wrappers.databases import RL_QUERIES, ThrowDatabase, data_dir, load_database, load_gpr
+from throwing_env.env import TARGET_AREA
+from throwing_env.physics import NOMINAL, REALITY_GAP
+from throwing_env.throw import HIT_RADIUS
+
+#: (JSON key, GPR file, physics): which GPR's throws are executed on which env.
+CASES = (
+    ("ae_on_nominal", "gpr_ae", NOMINAL),
+    ("ae_on_gap", "gpr_ae", REALITY_GAP),
+    ("real_on_gap", "gpr_real", REALITY_GAP),
+)
+
+
+def held_out_targets(n: int = 50, seed: int = 2021) -> np.ndarray:
+    """Uniform random targets over the area, drawn independently of every database."""
+    return np.random.default_rng(seed).uniform(TARGET_AREA.low, TARGET_AREA.high, (n, 2))
+
+
+def error_stats(errors: np.ndarray) -> dict[str, float | int]:
+    """Median, 90th percentile and hit rate; an invalid throw counts as an infinite error."""
+    errors = np.asarray(errors, dtype=float)
+    return {
+        "median_error_m": float(np.median(errors)),
+        "p90_error_m": float(np.percentile(errors, 90)),
+        "hit_rate": float(np.mean(errors <= HIT_RADIUS)),
+        "n_throws": int(len(errors)),
+        "n_invalid": int(np.sum(~np.isfinite(errors))),
+    }
+
+
+def evaluate(
+    directory: str | os.PathLike | None = None,
+    n_targets: int = 50,
+    seed: int = 2021,
+    workers: int | None = None,
+) -> dict[str, dict]:
+    """Execute each GPR's throws for held-out targets and summarise the landing errors."""
+    from throwing_env.batch import throw_batch
+
+    targets = held_out_targets(n_targets, seed)
+    out: dict[str, dict] = {}
+    for key, gpr_name, physics in CASES:
+        gpr = load_gpr(gpr_name, directory)
+        infos = throw_batch(gpr.predict(targets), targets, physics=physics, workers=workers, seed=seed)
+        errors = np.array([info["error"] if info["valid"] else np.inf for info in infos])
+        out[key] = error_stats(errors)
+    out["held_out_targets"] = {"n": n_targets, "seed": seed}
+    return out
+
+
+def plot_databases(path: str | os.PathLike, directory: str | os.PathLike | None = None) -> Path:
+    """Targets of the databases in the style of the paper's Figure 4."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from throwing_env.io import write_bytes_atomic
+
+    dbs: dict[str, ThrowDatabase] = {n: load_database(n, directory) for n in ("D_AE", "D_s", "D_r")}
+    fig, ax = plt.subplots(figsize=(7, 5))
+    ax.scatter(
+        *dbs["D_AE"].q.T,
+        s=14,
+        facecolors="none",
+        edgecolors="k",
+        linewidths=0.6,
+        label=r"$\mathcal{D}^{AE}$ (simulated throws, landing points)",
+    )
+    ax.scatter(*dbs["D_s"].q.T, s=5, c="red", label=r"$\mathcal{D}^{s}$, $\mathcal{D}^{g}$ (GPR targets)")
+    ax.scatter(
+        *dbs["D_r"].q.T,
+        s=40,
+        c="c",
+        edgecolors="k",
+        linewidths=0.4,
+        label=r"$\mathcal{D}^{r}$ (reality-gap throws, measured)",
+    )
+    ax.scatter(*RL_QUERIES.T, s=160, facecolors="none", edgecolors="b", linewidths=1.5)
+    ax.scatter(*RL_QUERIES.T, s=60, marker="x", c="b", label="RL start queries")
+    ax.set_xlabel("distance from the robot's base (m)")
+    ax.set_ylabel("height above the floor (m)")
+    ax.set_title("Throw databases over the target area")
+    ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.13), ncol=2, fontsize=8)
+    fig.tight_layout()
+    import io
+
+    buffer = io.BytesIO()
+    fig.savefig(buffer, format="png", dpi=130)
+    plt.close(fig)
+    path = Path(path)
+    write_bytes_atomic(path, buffer.getvalue())
+    return path
+
+
+__all__ = ["CASES", "data_dir", "evaluate", "held_out_targets", "plot_databases"]
