@@ -33,7 +33,8 @@ def throw_batch(
     Actions are checked like ``env.step`` (NaN/inf or wrong shape: ``ValueError``; out of
     bounds: clipped and flagged). ``workers`` defaults to the number of CPUs. With execution
     noise, throw ``i`` uses ``numpy.random.default_rng([seed, first_index + i])``, so results do
-    not depend on the number of workers, nor on how a long job is split into calls. ``progress(n)`` is called after each finished throw.
+    not depend on the number of workers, nor on how a long job is split into calls.
+    ``progress(n)`` is called after each finished throw.
     """
     thetas = DEFAULT_LAYOUT.validate(np.atleast_2d(np.asarray(thetas, dtype=float)))
     targets = np.atleast_2d(np.asarray(targets, dtype=float))
