@@ -1,1 +1,13 @@
-"""Latent action spaces for the throwing environment (autoencoder, PCA, GPR residual)."""
+"""Latent action spaces for the throwing environment: autoencoder and PCA codecs, latent and
+GPR-residual wrappers, and the throw databases and GPRs they are trained on.
+
+Importing the package registers ``throwing/TalosThrowLatent-v0`` and
+``throwing/TalosThrowResidual-v0`` (and imports ``throwing_env``, which registers the base ids).
+"""
+
+from gymnasium.envs.registration import register
+
+import throwing_env  # noqa: F401  (the base ids the wrappers build on)
+
+register(id="throwing/TalosThrowLatent-v0", entry_point="latent_wrappers.envs:make_latent_env")
+register(id="throwing/TalosThrowResidual-v0", entry_point="latent_wrappers.envs:make_residual_env")

@@ -11,9 +11,9 @@ import argparse
 import sys
 from collections.abc import Sequence
 
-from benchmarks.cli import bench, data, throw
+from benchmarks.cli import bench, codec, data, throw
 
-COMMANDS = (throw, data, bench)
+COMMANDS = (throw, data, codec, bench)
 
 
 def build_parser() -> argparse.ArgumentParser:

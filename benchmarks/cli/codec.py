@@ -1,0 +1,73 @@
+"""``talos-throw codec``: train a codec on a throw database, or evaluate the shipped codecs."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import numpy as np
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    parser = subparsers.add_parser("codec", help="train or evaluate latent-space codecs", description=__doc__)
+    sub = parser.add_subparsers(dest="action", required=True, metavar="ACTION")
+    train = sub.add_parser("train", help="train an autoencoder or PCA codec on a database")
+    train.add_argument("--database", required=True, choices=["D_AE", "D_s", "D_r", "D_g"])
+    train.add_argument("--latent", type=int, required=True, help="latent dimension L")
+    train.add_argument("--kind", choices=["ae", "pca"], default="ae")
+    train.add_argument("--seed", type=int, default=0)
+    train.add_argument("--out", type=Path, help="output file (default codec_<kind>_<database>_L<L>.npz)")
+    train.set_defaults(handler=_train)
+    ev = sub.add_parser("eval", help="MSE_pos, MSE_phi, MSE_theta of the shipped codecs (eq. 14-16)")
+    ev.add_argument("--json", type=Path, metavar="PATH", help="also write the results as JSON")
+    ev.add_argument("codecs", nargs="*", help="codec files to evaluate instead of the shipped ones")
+    ev.set_defaults(handler=_eval)
+
+
+def _train(args: argparse.Namespace) -> int:
+    from latent_wrappers.training import evaluate_codec, train_codec
+
+    codec = train_codec(args.database, args.latent, args.kind, args.seed)
+    out = args.out or Path(f"codec_{args.kind}_{args.database}_L{args.latent}.npz")
+    codec.save(out)
+    if "seconds_per_network" in codec.info:
+        print(
+            f"trained {codec.info['train_config']['n_networks']} networks, "
+            f"{codec.info['seconds_per_network']:.1f} s each on {codec.info['n_training']} throws"
+        )
+    print(json.dumps(evaluate_codec(codec), indent=2))
+    print(f"saved {out}")
+    return 0
+
+
+def _eval(args: argparse.Namespace) -> int:
+    from latent_wrappers.codecs import Codec
+    from latent_wrappers.databases import data_dir
+    from latent_wrappers.envs import SHIPPED_CODECS
+    from latent_wrappers.training import evaluate_codec
+    from throwing_env.io import write_json_atomic
+
+    files = {Path(p).stem: Path(p) for p in args.codecs} or {
+        name: data_dir() / file for name, (file, _, _) in SHIPPED_CODECS.items()
+    }
+    results = {}
+    print(f"{'codec':<10}{'data':<10}{'MSE_pos (mm)':>14}{'MSE_phi (deg)':>15}{'MSE_theta':>11}")
+    for name, path in files.items():
+        codec = Codec.load(path)
+        metrics = evaluate_codec(codec)
+        results[name] = {
+            "latent_dim": codec.latent_dim,
+            "trained_on": codec.source,
+            **metrics.get("held_out", {}),
+            "on_D_AE": metrics["D_AE"],
+        }
+        for label, m in metrics.items():
+            print(
+                f"{name:<10}{label:<10}{1e3 * m['MSE_pos']:>14.3f}{np.degrees(m['MSE_phi']):>15.3f}"
+                f"{m['MSE_theta']:>11.3f}"
+            )
+    if args.json:
+        write_json_atomic(args.json, results)
+        print(f"wrote {args.json}")
+    return 0

@@ -1,0 +1,94 @@
+"""Factories behind the registered ids ``throwing/TalosThrowLatent-v0`` and
+``throwing/TalosThrowResidual-v0`` (registered by ``import latent_wrappers``)."""
+
+from __future__ import annotations
+
+import functools
+import os
+from pathlib import Path
+
+import gymnasium as gym
+
+from latent_wrappers.codecs import AECodec, Codec, PCACodec
+from latent_wrappers.databases import data_dir, load_database, load_gpr
+from latent_wrappers.gpr import ThrowGPR
+from latent_wrappers.wrappers import LatentActionWrapper, ResidualActionWrapper
+
+#: Shipped codecs: name -> (file, training database, kind).
+SHIPPED_CODECS = {
+    "AE_s": ("AE_s.npz", "D_s", "ae"),
+    "AE_g": ("AE_g.npz", "D_g", "ae"),
+    "PCA_s": ("PCA_s.npz", "D_s", "pca"),
+}
+BASE_ENVS = ("throwing/TalosThrow-v0", "throwing/TalosThrowRealityGap-v0")
+
+
+@functools.cache
+def _trained(database: str, latent: int, kind: str) -> Codec:
+    theta = load_database(database).theta
+    return (
+        AECodec.fit(theta, latent, source=database)
+        if kind == "ae"
+        else PCACodec.fit(theta, latent, source=database)
+    )
+
+
+def resolve_codec(codec: str | os.PathLike | Codec, latent: int | None = None) -> Codec:
+    """A codec object from a shipped name (``AE_s``, ``AE_g``, ``PCA_s``), a file or an object.
+
+    A shipped name with another ``latent`` dimension than the shipped 4 is trained on its
+    database on first use (seconds on a CPU; deterministic) and kept for the process."""
+    if isinstance(codec, Codec):
+        if latent is not None and latent != codec.latent_dim:
+            raise ValueError(f"codec has L = {codec.latent_dim}, latent={latent} was asked for")
+        return codec
+    if str(codec) in SHIPPED_CODECS:
+        file, database, kind = SHIPPED_CODECS[str(codec)]
+        shipped = Codec.load(data_dir() / file)
+        if latent is None or latent == shipped.latent_dim:
+            return shipped
+        return _trained(database, int(latent), kind)
+    path = Path(codec)
+    if not path.is_file():
+        raise ValueError(f"codec {codec!r} is neither a shipped codec {sorted(SHIPPED_CODECS)} nor a file")
+    loaded = Codec.load(path)
+    if latent is not None and latent != loaded.latent_dim:
+        raise ValueError(f"codec file {path} has L = {loaded.latent_dim}, latent={latent} was asked for")
+    return loaded
+
+
+def resolve_gpr(gpr: str | os.PathLike | ThrowGPR) -> ThrowGPR:
+    if isinstance(gpr, ThrowGPR):
+        return gpr
+    if str(gpr) in ("gpr_ae", "gpr_real"):
+        return load_gpr(str(gpr))
+    return ThrowGPR.load(gpr)
+
+
+def _base(base: str, **env_kwargs) -> gym.Env:
+    if base not in BASE_ENVS:
+        raise ValueError(f"base env must be one of {BASE_ENVS}, got {base!r}")
+    return gym.make(base, **env_kwargs)
+
+
+def make_latent_env(
+    codec: str | os.PathLike | Codec = "AE_s",
+    latent: int | None = None,
+    base: str = BASE_ENVS[0],
+    **env_kwargs,
+) -> gym.Env:
+    """``TalosThrowLatent-v0``: the throwing env with a codec's latent action space."""
+    return LatentActionWrapper(_base(base, **env_kwargs), resolve_codec(codec, latent))
+
+
+def make_residual_env(
+    gpr: str | os.PathLike | ThrowGPR = "gpr_ae",
+    codec: str | os.PathLike | Codec | None = None,
+    latent: int | None = None,
+    scale=None,
+    base: str = BASE_ENVS[0],
+    **env_kwargs,
+) -> gym.Env:
+    """``TalosThrowResidual-v0``: a residual on the GPR throw for the observed target."""
+    resolved = None if codec is None else resolve_codec(codec, latent)
+    return ResidualActionWrapper(_base(base, **env_kwargs), resolve_gpr(gpr), resolved, scale)

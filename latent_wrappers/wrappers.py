@@ -1,0 +1,117 @@
+"""Action wrappers that re-expose a throwing env through a latent or a residual action space.
+
+Both work on any env whose action is the 76-value planar throw vector and whose observation
+is the target (distance, height).
+"""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+from latent_wrappers.codecs import Codec
+from latent_wrappers.gpr import ThrowGPR
+
+
+def _check(action, shape: tuple[int, ...], what: str) -> np.ndarray:
+    a = np.asarray(action, dtype=float)
+    if a.shape != shape:
+        raise ValueError(f"{what} action must have shape {shape}, got {a.shape}")
+    if not np.all(np.isfinite(a)):
+        raise ValueError(f"{what} action contains NaN or inf values")
+    return a
+
+
+class LatentActionWrapper(gym.ActionWrapper):
+    """Action = a latent vector ``z`` in the codec's latent bounds, decoded to throw parameters.
+
+    ``info["theta"]`` carries the decoded parameters (before the env clips them to its bounds).
+    """
+
+    def __init__(self, env: gym.Env, codec: Codec) -> None:
+        super().__init__(env)
+        if codec.input_dim != env.action_space.shape[0]:
+            raise ValueError(
+                f"codec decodes {codec.input_dim} parameters, the env takes {env.action_space.shape}"
+            )
+        self.codec = codec
+        self.action_space = spaces.Box(
+            codec.latent_low.astype(np.float32), codec.latent_high.astype(np.float32), dtype=np.float32
+        )
+
+    def action(self, action):
+        return self.codec.decode(_check(action, self.action_space.shape, "latent"))
+
+    def step(self, action):
+        theta = self.action(action)
+        obs, reward, terminated, truncated, info = self.env.step(theta)
+        info["theta"] = theta
+        info["latent"] = np.asarray(action, dtype=float).copy()
+        return obs, reward, terminated, truncated, info
+
+
+class ResidualActionWrapper(gym.ActionWrapper):
+    """Action = a residual on the GPR throw for the current target.
+
+    In CDMP space (no codec): ``theta = G(q) + scale * a``. In a codec's latent space:
+    ``theta = G(q) + decode(encode(G(q)) + scale * a) - decode(encode(G(q)))``, so the zero
+    action is the GPR throw exactly in both. Actions live in ``[-1, 1]^d``; ``scale`` (a number
+    or one per dimension) is in parameter units, or latent units with a codec. The default
+    is a tenth of the env's action range per parameter, or a quarter of the codec's latent
+    range per latent dimension. ``info["theta"]`` and ``info["gpr_theta"]`` are returned.
+    """
+
+    def __init__(
+        self, env: gym.Env, gpr: ThrowGPR, codec: Codec | None = None, scale: float | np.ndarray | None = None
+    ) -> None:
+        super().__init__(env)
+        self.gpr, self.codec = gpr, codec
+        if codec is None:
+            dim = env.action_space.shape[0]
+            default = 0.1 * (env.action_space.high - env.action_space.low).astype(float)
+        else:
+            dim = codec.latent_dim
+            default = 0.25 * (codec.latent_high - codec.latent_low)
+        self.scale = np.broadcast_to(
+            np.asarray(default if scale is None else scale, dtype=float), (dim,)
+        ).copy()
+        if not np.all(np.isfinite(self.scale)) or np.any(self.scale <= 0):
+            raise ValueError(f"scale must be positive and finite, got {scale}")
+        self.action_space = spaces.Box(-1.0, 1.0, (dim,), dtype=np.float32)
+        self._target: np.ndarray | None = None
+        self._base: tuple[np.ndarray, np.ndarray | None] | None = None
+
+    def reset(self, **kwargs):
+        obs, info = self.env.reset(**kwargs)
+        self._set_target(obs)
+        return obs, info
+
+    def _set_target(self, obs) -> None:
+        self._target = np.asarray(obs, dtype=float).copy()
+        theta = self.gpr.predict(self._target)
+        self._base = (theta, None if self.codec is None else self.codec.encode(theta))
+
+    def gpr_throw(self) -> np.ndarray:
+        if self._base is None:
+            raise gym.error.ResetNeeded("call reset() before step()")
+        return self._base[0].copy()
+
+    def action(self, action):
+        a = _check(action, self.action_space.shape, "residual")
+        theta, z0 = self._base if self._base is not None else (None, None)
+        if theta is None:
+            raise gym.error.ResetNeeded("call reset() before step()")
+        if self.codec is None:
+            return theta + self.scale * a
+        if not np.any(a):
+            return theta.copy()
+        return theta + self.codec.decode(z0 + self.scale * a) - self.codec.decode(z0)
+
+    def step(self, action):
+        theta = self.action(action)
+        gpr_theta = self.gpr_throw()
+        obs, reward, terminated, truncated, info = self.env.step(theta)
+        info["theta"], info["gpr_theta"] = theta, gpr_theta
+        self._set_target(obs)  # a vector env's same-step autoreset may bring a new target
+        return obs, reward, terminated, truncated, info

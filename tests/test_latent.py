@@ -1,0 +1,166 @@
+"""Codecs, latent and residual wrappers, registered latent ids."""
+
+import subprocess
+import sys
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env
+
+import latent_wrappers  # noqa: F401
+from latent_wrappers import storage
+from latent_wrappers.codecs import AECodec, AETrainConfig, Codec, PCACodec, reconstruction_metrics
+from latent_wrappers.databases import load_database, load_gpr
+from latent_wrappers.envs import resolve_codec
+from latent_wrappers.training import holdout_split
+from latent_wrappers.wrappers import LatentActionWrapper, ResidualActionWrapper
+from throwing_env.layout import PlanarPose, PlanarThrowLayout
+
+FAST = AETrainConfig(n_networks=1, max_epochs=300, patience=30)
+
+
+@pytest.fixture(scope="module")
+def split():
+    db = load_database("D_s")
+    train, held = holdout_split(len(db))
+    return db.theta[train], db.theta[held]
+
+
+@pytest.mark.parametrize("kind", ["ae", "pca"])
+def test_reconstruction_on_held_out_throws(kind, split):
+    train, held = split
+    codec = AECodec.fit(train, 4, FAST) if kind == "ae" else PCACodec.fit(train, 4)
+    m = reconstruction_metrics(codec, held)
+    # Stated bounds: well under the paper's ~1 cm and ~3 deg at L = 4.
+    assert m["MSE_pos"] < 2e-3 and np.degrees(m["MSE_phi"]) < 0.5
+    z = codec.encode(held)
+    assert z.shape == (len(held), 4)
+    assert np.all(z >= codec.latent_low - 1.0) and np.all(z <= codec.latent_high + 1.0)
+
+
+def test_shipped_codec_beats_paper_on_executed_throws():
+    codec = resolve_codec("AE_s")
+    m = reconstruction_metrics(codec, load_database("D_AE").theta[:100])
+    assert m["MSE_pos"] < 0.01 and np.degrees(m["MSE_phi"]) < 3.0
+
+
+def test_ae_training_is_deterministic(split):
+    train, held = split
+    a = AECodec.fit(train[:200], 3, FAST)
+    b = AECodec.fit(train[:200], 3, FAST)
+    np.testing.assert_array_equal(a.encode(held), b.encode(held))
+
+
+@pytest.mark.parametrize("kind", ["ae", "pca"])
+def test_codec_save_load_exact_and_refusals(kind, split, tmp_path):
+    train, held = split
+    codec = AECodec.fit(train[:200], 4, FAST, source="D_s") if kind == "ae" else PCACodec.fit(train, 4, "D_s")
+    path = codec.save(tmp_path / "codec.npz")
+    back = Codec.load(path)
+    np.testing.assert_array_equal(back.decode(back.encode(held)), codec.decode(codec.encode(held)))
+    np.testing.assert_array_equal(back.latent_low, codec.latent_low)
+    assert back.source == "D_s" and back.latent_dim == 4
+
+    broken = tmp_path / "broken.npz"
+    broken.write_bytes(path.read_bytes()[:-200])
+    with pytest.raises(ValueError, match="corrupted or truncated"):
+        Codec.load(broken)
+    other = PlanarThrowLayout(
+        start=PlanarPose(0.0, 0.5, 1.0), goal=PlanarPose(0.3, 0.85, np.pi), plane_y=0.294
+    )
+    arrays, meta = storage.load(path, "codec")
+    foreign = storage.save(
+        tmp_path / "foreign.npz",
+        "codec",
+        arrays,
+        {k: v for k, v in meta.items() if k in ("codec", "latent_dim")},
+        layout=other,
+    )
+    with pytest.raises(ValueError, match="another throw parameter layout"):
+        Codec.load(foreign)
+
+
+def test_bad_codec_inputs(split):
+    codec = resolve_codec("PCA_s")
+    with pytest.raises(ValueError, match="latent vectors must be finite"):
+        codec.decode(np.array([np.nan, 0, 0, 0]))
+    with pytest.raises(ValueError, match="76 values"):
+        codec.encode(np.zeros(10))
+    with pytest.raises(ValueError, match="latent dimension"):
+        PCACodec.fit(split[0], 0)
+
+
+@pytest.mark.parametrize(
+    "env_id,kwargs",
+    [
+        ("throwing/TalosThrowLatent-v0", {}),
+        ("throwing/TalosThrowLatent-v0", {"codec": "PCA_s"}),
+        ("throwing/TalosThrowResidual-v0", {}),
+        (
+            "throwing/TalosThrowResidual-v0",
+            {"codec": "AE_g", "gpr": "gpr_real", "base": "throwing/TalosThrowRealityGap-v0"},
+        ),
+    ],
+)
+def test_wrapped_envs_pass_check_env(env_id, kwargs):
+    env = gym.make(env_id, **kwargs)
+    check_env(env, skip_render_check=True)
+
+
+def test_latent_wrapper_decodes_and_reports(split):
+    env = gym.make("throwing/TalosThrowLatent-v0")
+    env.reset(seed=0, options={"target": (1.5, 0.6)})
+    z = 0.5 * (env.action_space.low + env.action_space.high)
+    info = env.step(z)[4]
+    np.testing.assert_allclose(info["theta"], resolve_codec("AE_s").decode(z))
+    with pytest.raises(ValueError, match="latent action"):
+        env.step(np.zeros(3, dtype=np.float32))
+    with pytest.raises(ValueError, match="NaN or inf"):
+        env.step(np.full(4, np.nan, dtype=np.float32))
+
+
+@pytest.mark.parametrize("codec", [None, "AE_s"])
+def test_zero_residual_is_the_gpr_throw(codec):
+    env = gym.make("throwing/TalosThrowResidual-v0", codec=codec)
+    obs, _ = env.reset(seed=3)
+    dim = env.action_space.shape[0]
+    info = env.step(np.zeros(dim, dtype=np.float32))[4]
+    gpr_theta = load_gpr("gpr_ae").predict(obs.astype(float))
+    np.testing.assert_array_equal(info["theta"], gpr_theta)
+    plain = gym.make("throwing/TalosThrow-v0")
+    plain.reset(options={"target": tuple(env.unwrapped.target)})
+    assert plain.step(gpr_theta)[4]["landing"].tolist() == info["landing"].tolist()
+    env.reset(seed=3)
+    moved = env.step(np.full(dim, 0.5, dtype=np.float32))[4]
+    assert not np.allclose(moved["theta"], gpr_theta)
+
+
+def test_other_latent_dimension_is_trained_on_demand():
+    env = gym.make("throwing/TalosThrowLatent-v0", codec="PCA_s", latent=3)
+    assert env.action_space.shape == (3,)
+    with pytest.raises(ValueError, match="neither a shipped codec"):
+        gym.make("throwing/TalosThrowLatent-v0", codec="AE_x")
+
+
+def test_registered_ids_work_in_a_clean_interpreter():
+    code = (
+        "import gymnasium as gym, latent_wrappers, numpy as np\n"
+        "for i in ('throwing/TalosThrowLatent-v0', 'throwing/TalosThrowResidual-v0'):\n"
+        "    env = gym.make(i); env.reset(seed=0)\n"
+        "    info = env.step(np.zeros(env.action_space.shape, dtype=np.float32))[4]\n"
+        "    assert info['valid'], info['invalid_reason']\n"
+        "print('ok')\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == "ok"
+
+
+def test_wrappers_refuse_mismatched_codec():
+    env = gym.make("throwing/TalosThrow-v0")
+    codec = PCACodec(2, np.zeros(10), np.ones(10), np.eye(2, 10))
+    with pytest.raises(ValueError, match="decodes 10 parameters"):
+        LatentActionWrapper(env, codec)
+    with pytest.raises(ValueError, match="scale must be positive"):
+        ResidualActionWrapper(env, load_gpr("gpr_ae"), scale=-1.0)
