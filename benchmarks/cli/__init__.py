@@ -11,9 +11,9 @@ import argparse
 import sys
 from collections.abc import Sequence
 
-from benchmarks.cli import bench, codec, data, throw
+from benchmarks.cli import bench, codec, data, learn, throw
 
-COMMANDS = (throw, data, codec, bench)
+COMMANDS = (throw, learn, data, codec, bench)
 
 
 def build_parser() -> argparse.ArgumentParser:

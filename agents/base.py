@@ -1,0 +1,139 @@
+"""What every agent shares: the run history, the throw recorder, the episodic-search loop."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any, Protocol
+
+import gymnasium as gym
+import numpy as np
+
+
+@dataclass
+class History:
+    """One row per throw, in order: the action executed (in the env's action coordinates), the
+    landing error (m, ``inf`` when the throw was invalid), the reward and whether it hit."""
+
+    actions: list[np.ndarray] = field(default_factory=list)
+    errors: list[float] = field(default_factory=list)
+    rewards: list[float] = field(default_factory=list)
+    hits: list[bool] = field(default_factory=list)
+    extra: dict[str, Any] = field(default_factory=dict)
+
+    def record(self, action: np.ndarray, reward: float, info: dict) -> None:
+        self.actions.append(np.asarray(action, dtype=float).copy())
+        error = info.get("error", -reward)
+        self.errors.append(float(error) if info.get("valid", True) else float("inf"))
+        self.rewards.append(float(reward))
+        self.hits.append(bool(info.get("hit", False)))
+
+    def __len__(self) -> int:
+        return len(self.errors)
+
+    @property
+    def throws_to_hit(self) -> int | None:
+        """1-based index of the first hit, or ``None``."""
+        return self.hits.index(True) + 1 if any(self.hits) else None
+
+    @property
+    def final_error(self) -> float:
+        return self.errors[-1] if self.errors else float("inf")
+
+    @property
+    def best_error(self) -> float:
+        return min(self.errors) if self.errors else float("inf")
+
+    def as_dict(self) -> dict[str, Any]:
+        def finite(x: float) -> float | None:
+            return x if np.isfinite(x) else None
+
+        return {
+            "throws": len(self),
+            "throws_to_hit": self.throws_to_hit,
+            "final_error_m": finite(self.final_error),
+            "best_error_m": finite(self.best_error),
+            "errors": [finite(e) for e in self.errors],
+            "rewards": self.rewards,
+            "hits": self.hits,
+            **self.extra,
+        }
+
+
+class Agent(Protocol):
+    """Anything ``agents.make`` returns."""
+
+    def run(
+        self,
+        env: gym.Env,
+        budget: int,
+        seed: int = 0,
+        target: Any = None,
+        initial: np.ndarray | None = None,
+        progress=None,
+    ) -> History: ...
+
+
+def check_budget(budget: int) -> int:
+    if int(budget) != budget or budget < 1:
+        raise ValueError(f"budget must be a positive integer number of throws, got {budget!r}")
+    return int(budget)
+
+
+def check_box(env: gym.Env) -> gym.spaces.Box:
+    space = env.action_space
+    if not isinstance(space, gym.spaces.Box) or len(space.shape) != 1:
+        raise ValueError(f"agents need a 1-D Box action space, got {space}")
+    if not (np.all(np.isfinite(space.low)) and np.all(np.isfinite(space.high))):
+        raise ValueError("agents need finite action bounds")
+    return space
+
+
+class EpisodicSearcher:
+    """Base of per-target searchers (PoWER, CMA-ES): ``ask`` a throw, ``tell`` its reward.
+
+    :meth:`run` throws at one fixed target until the first hit or the budget, with
+    ``reset(options={"target": target})`` before every throw when a target is given.
+    """
+
+    def start(self, space: gym.spaces.Box, initial: np.ndarray | None, seed: int) -> None:
+        raise NotImplementedError
+
+    def ask(self) -> np.ndarray:
+        raise NotImplementedError
+
+    def tell(self, action: np.ndarray, reward: float) -> None:
+        raise NotImplementedError
+
+    @property
+    def mean(self) -> np.ndarray:
+        raise NotImplementedError
+
+    def run(
+        self,
+        env: gym.Env,
+        budget: int,
+        seed: int = 0,
+        target: Any = None,
+        initial: np.ndarray | None = None,
+        progress=None,
+        stop_at_hit: bool = True,
+    ) -> History:
+        budget = check_budget(budget)
+        space = check_box(env)
+        self.start(space, initial, seed)
+        history = History()
+        options = None if target is None else {"target": tuple(np.asarray(target, dtype=float))}
+        env.reset(seed=seed, options=options)
+        for _ in range(budget):
+            action = self.ask()
+            _, reward, terminated, truncated, info = env.step(action.astype(space.dtype))
+            history.record(action, reward, info)
+            self.tell(action, float(reward))
+            if progress is not None:
+                progress(history)
+            if stop_at_hit and history.hits[-1]:
+                break
+            if terminated or truncated:
+                env.reset(options=options)
+        history.extra["final_mean"] = self.mean.tolist()
+        return history

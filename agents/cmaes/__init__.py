@@ -1,0 +1,3 @@
+from agents.cmaes.cmaes import CMAES, CMAESConfig
+
+__all__ = ["CMAES", "CMAESConfig"]

@@ -1,0 +1,76 @@
+"""CMA-ES (the ``cma`` package) with the same per-target interface as PoWER: the black-box
+searcher a user would pick instead. It minimises ``-reward`` inside the action bounds."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import gymnasium as gym
+import numpy as np
+
+from agents.base import EpisodicSearcher
+
+
+@dataclass(frozen=True)
+class CMAESConfig:
+    """CMA-ES hyperparameters."""
+
+    sigma: float = 0.2
+    """Initial step size as a fraction of the action range."""
+    popsize: int | None = None
+    """Throws per generation; default ``4 + 3 ln(d)`` (cma's)."""
+
+    def __post_init__(self) -> None:
+        if not self.sigma > 0:
+            raise ValueError(f"sigma must be > 0, got {self.sigma}")
+        if self.popsize is not None and self.popsize < 2:
+            raise ValueError(f"popsize must be >= 2, got {self.popsize}")
+
+
+class CMAES(EpisodicSearcher):
+    """Per-target CMA-ES; ``ask`` hands out one throw of the current generation at a time."""
+
+    def __init__(self, config: CMAESConfig | None = None) -> None:
+        self.config = config or CMAESConfig()
+
+    def start(self, space: gym.spaces.Box, initial: np.ndarray | None, seed: int) -> None:
+        import cma
+
+        self.low, self.high = space.low.astype(float), space.high.astype(float)
+        self.span = self.high - self.low
+        x0 = 0.5 * (self.low + self.high) if initial is None else np.asarray(initial, dtype=float)
+        if x0.shape != self.span.shape or not np.all(np.isfinite(x0)):
+            raise ValueError(f"initial parameters must be finite with shape {self.span.shape}")
+        # Search in coordinates normalised by the action range: one sigma fits all dimensions.
+        opts = {"seed": int(seed) + 1, "bounds": [0.0, 1.0], "verbose": -9}
+        if self.config.popsize:
+            opts["popsize"] = self.config.popsize
+        self.es = cma.CMAEvolutionStrategy(
+            np.clip((x0 - self.low) / self.span, 0, 1), self.config.sigma, opts
+        )
+        self._pending: list[np.ndarray] = []
+        self._asked: list[np.ndarray] = []
+        self._values: list[float] = []
+        self._first = np.clip(x0, self.low, self.high)
+
+    @property
+    def mean(self) -> np.ndarray:
+        return self.low + self.span * np.asarray(self.es.mean)
+
+    def ask(self) -> np.ndarray:
+        if self._first is not None:  # the initial throw itself first, outside the generations
+            first, self._first = self._first, None
+            return first
+        if not self._pending:
+            self._pending = list(self.es.ask())
+        x = np.asarray(self._pending.pop(0))
+        self._asked.append(x)
+        return self.low + self.span * x
+
+    def tell(self, action: np.ndarray, reward: float) -> None:
+        if not self._asked:
+            return  # the initial throw
+        self._values.append(-reward)
+        if len(self._values) == len(self._asked) and not self._pending:
+            self.es.tell(self._asked, self._values)
+            self._asked, self._values = [], []

@@ -1,0 +1,3 @@
+from agents.power.power import PoWER, PoWERConfig
+
+__all__ = ["PoWER", "PoWERConfig"]

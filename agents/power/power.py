@@ -1,0 +1,113 @@
+"""PoWER: reward-weighted policy learning with importance sampling (Kober & Peters), as the
+paper uses it per target (section 4.2).
+
+Each iteration executes one throw ``theta_k = mean + sigma * eps`` (exploration constant
+within the throw). Rewards are made positive, ``R = exp(c * reward)`` (``= exp(-c e)`` for the
+throwing envs, whose reward is minus the landing error). The importance-sampling memory is
+the ``n_best`` best throws so far; the mean moves to their reward-weighted average,
+``mean <- mean + sum_j W_j (theta_j - mean) R_j / sum_j W_j R_j`` with ``W_j = 1 / sigma_j^2``
+(per dimension, the exploration each was drawn with). The exploration is then adapted from
+the best ``n_variance`` throws, ``sigma^2 = sum_j R_j (theta_j - mean)^2 / sum_j R_j``, clipped
+to ``[sigma_min, sigma_max]`` times the initial variance, which itself decays by ``decay^2``
+per iteration (so the search can settle finer than the initial clip allows).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import gymnasium as gym
+import numpy as np
+
+from agents.base import EpisodicSearcher
+
+
+@dataclass(frozen=True)
+class PoWERConfig:
+    """PoWER's hyperparameters, with the reasons for their defaults."""
+
+    sigma: float = 0.3
+    """Initial exploration standard deviation as a fraction of each action dimension's range.
+    Swept over 0.05 to 0.4 on 10 random targets from the default throw (budget 60): 0.3 hit in
+    7.8 throws on average in the CDMP space and 10.4 in the AE latent space (0.4: 5.6 and 6.8),
+    0.05 to 0.1 were 2 to 5 times slower. 0.3 keeps more throws valid than 0.4."""
+    reward_scale: float = 10.0
+    """``c`` in ``R = exp(c * reward)``: 10 /m makes a 10 cm better throw weigh e = 2.7 times more."""
+    n_best: int = 10
+    """Importance-sampling memory for the mean (Kober & Peters' sample code: 10)."""
+    n_variance: int = 100
+    """Best throws the variance is adapted from (their code: ~100)."""
+    sigma_min: float = 0.1
+    """Lower clip of the adapted variance, relative to the initial variance."""
+    sigma_max: float = 10.0
+    """Upper clip of the adapted variance, relative to the initial variance."""
+    decay: float = 0.98
+    """Decay per iteration of the standard deviation that bounds the adapted exploration."""
+    adapt_variance: bool = True
+    """Adapt the variance from the memory; otherwise only decay it."""
+
+    def __post_init__(self) -> None:
+        if not self.sigma > 0:
+            raise ValueError(f"sigma must be > 0, got {self.sigma}")
+        if self.n_best < 1 or self.n_variance < 1:
+            raise ValueError("n_best and n_variance must be >= 1")
+        if not 0 < self.decay <= 1:
+            raise ValueError(f"decay must be in (0, 1], got {self.decay}")
+        if not 0 < self.sigma_min <= 1 <= self.sigma_max:
+            raise ValueError("need 0 < sigma_min <= 1 <= sigma_max")
+
+
+class PoWER(EpisodicSearcher):
+    """Per-target PoWER search; ``ask``/``tell`` or :meth:`run` against an env."""
+
+    def __init__(self, config: PoWERConfig | None = None) -> None:
+        self.config = config or PoWERConfig()
+
+    def start(self, space: gym.spaces.Box, initial: np.ndarray | None, seed: int) -> None:
+        self.low, self.high = space.low.astype(float), space.high.astype(float)
+        span = self.high - self.low
+        self._mean = (
+            0.5 * (self.low + self.high) if initial is None else np.asarray(initial, dtype=float)
+        ).copy()
+        if self._mean.shape != span.shape or not np.all(np.isfinite(self._mean)):
+            raise ValueError(f"initial parameters must be finite with shape {span.shape}")
+        self.var0 = (self.config.sigma * span) ** 2
+        self.var = self.var0.copy()
+        self.var_ref = self.var0.copy()  # the initial variance, decayed every iteration
+        self.rng = np.random.default_rng(seed)
+        self.memory: list[tuple[float, np.ndarray, np.ndarray]] = []  # (R, theta, var)
+        self._first = True
+
+    @property
+    def mean(self) -> np.ndarray:
+        return self._mean.copy()
+
+    def ask(self) -> np.ndarray:
+        if self._first:  # the first throw is the initial parameters themselves
+            self._first = False
+            return np.clip(self._mean, self.low, self.high)
+        theta = self._mean + np.sqrt(self.var) * self.rng.standard_normal(len(self._mean))
+        return np.clip(theta, self.low, self.high)
+
+    def tell(self, action: np.ndarray, reward: float) -> None:
+        c = self.config
+        r = float(np.exp(c.reward_scale * reward))
+        self.memory.append((r, np.asarray(action, dtype=float).copy(), self.var.copy()))
+        self.memory.sort(key=lambda item: -item[0])
+        best = self.memory[: c.n_best]
+        rs = np.array([m[0] for m in best])[:, None]
+        thetas = np.array([m[1] for m in best])
+        weights = 1.0 / np.array([m[2] for m in best])
+        denom = np.sum(weights * rs, axis=0)
+        if np.all(denom > 0):
+            self._mean = self._mean + np.sum(weights * (thetas - self._mean) * rs, axis=0) / denom
+        self.var_ref = self.var_ref * c.decay**2
+        if c.adapt_variance and len(self.memory) > 1:
+            top = self.memory[: c.n_variance]
+            rv = np.array([m[0] for m in top])[:, None]
+            var = np.sum(rv * (np.array([m[1] for m in top]) - self._mean) ** 2, axis=0) / max(
+                rv.sum(), 1e-300
+            )
+            self.var = np.clip(var, c.sigma_min * self.var_ref, c.sigma_max * self.var_ref)
+        else:
+            self.var = self.var_ref.copy()

@@ -1,0 +1,142 @@
+"""Stable-Baselines3 baselines on the one-step throwing env: one policy for all targets.
+
+The observation is the target, so a policy learns throws across the target distribution.
+Settings for one-step episodes: the env terminates every step (no truncation to bootstrap),
+actions are rescaled to [-1, 1] (``RescaleAction``), PPO collects short rollouts so that small
+budgets still update, and the off-policy learners start training after a few random throws.
+After ``budget`` training throws the deterministic policy is evaluated on a fixed grid of
+targets over the observation box (and on ``target`` when one is given).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+from agents.base import History, check_box, check_budget
+
+SB3_ALGORITHMS = ("ppo", "sac", "td3", "a2c")
+
+
+@dataclass(frozen=True)
+class SB3Config:
+    """Settings of an SB3 baseline; ``algo_kwargs`` go to the SB3 constructor as they are."""
+
+    learning_rate: float = 1e-3
+    """Adam step size (higher than SB3's 3e-4: budgets here are hundreds, not millions, of steps)."""
+    eval_grid: int = 5
+    """The policy is evaluated on an eval_grid x eval_grid grid over the observation (target) box."""
+    net: tuple[int, ...] = (64, 64)
+    """Hidden layers of the policy and value networks."""
+    algo_kwargs: dict[str, Any] = field(default_factory=dict)
+    """Extra constructor arguments, e.g. ``{"n_steps": 128}`` for PPO."""
+
+
+class _Recorder(gym.Wrapper):
+    """Records every throw's action, reward and hit."""
+
+    def __init__(self, env: gym.Env, history: History, progress=None) -> None:
+        super().__init__(env)
+        self.history, self.progress = history, progress
+
+    def step(self, action):
+        obs, reward, terminated, truncated, info = self.env.step(action)
+        self.history.record(action, reward, info)
+        if self.progress is not None:
+            self.progress(self.history)
+        return obs, reward, terminated, truncated, info
+
+
+class SB3Agent:
+    def __init__(self, algorithm: str, config: SB3Config | None = None) -> None:
+        if algorithm not in SB3_ALGORITHMS:
+            raise ValueError(f"unknown SB3 algorithm {algorithm!r}; choose one of {SB3_ALGORITHMS}")
+        self.algorithm, self.config = algorithm, config or SB3Config()
+
+    def _settings(self, budget: int) -> dict[str, Any]:
+        c = self.config
+        settings: dict[str, Any] = {
+            "learning_rate": c.learning_rate,
+            "policy_kwargs": {"net_arch": list(c.net)},
+        }
+        if self.algorithm == "ppo":
+            n_steps = max(8, min(64, budget))
+            settings.update(
+                n_steps=n_steps, batch_size=min(32, n_steps), n_epochs=10, gamma=0.0, gae_lambda=1.0
+            )
+        elif self.algorithm == "a2c":
+            settings.update(n_steps=8, gamma=0.0)
+        else:  # sac, td3: one gradient step per throw after a short random warm-up
+            settings.update(
+                learning_starts=max(1, min(100, budget // 4)),
+                train_freq=1,
+                gradient_steps=1,
+                batch_size=64,
+                buffer_size=max(1000, budget),
+                gamma=0.0,
+            )
+        settings.update(c.algo_kwargs)
+        return settings
+
+    def run(
+        self,
+        env: gym.Env,
+        budget: int,
+        seed: int = 0,
+        target: Any = None,
+        initial: np.ndarray | None = None,
+        progress=None,
+    ) -> History:
+        import stable_baselines3 as sb3
+        import torch
+        from stable_baselines3.common.noise import NormalActionNoise
+
+        budget = check_budget(budget)
+        space = check_box(env)
+        torch.manual_seed(seed)
+        history = History()
+        # The recorder sits inside the rescaling: it records actions in the env's coordinates.
+        train_env = gym.wrappers.RescaleAction(_Recorder(env, history, progress), -1.0, 1.0)
+        cls = {"ppo": sb3.PPO, "sac": sb3.SAC, "td3": sb3.TD3, "a2c": sb3.A2C}[self.algorithm]
+        settings = self._settings(budget)
+        if self.algorithm == "td3":
+            settings.setdefault(
+                "action_noise", NormalActionNoise(np.zeros(space.shape), 0.2 * np.ones(space.shape))
+            )
+        model = cls("MlpPolicy", train_env, seed=seed, device="cpu", verbose=0, **settings)
+        model.learn(total_timesteps=budget)
+        training = len(history)
+        history.extra["evaluation"] = self._evaluate(model, train_env, target, seed)
+        # The evaluation throws were recorded too; keep the history to the training throws.
+        for name in ("actions", "errors", "rewards", "hits"):
+            del getattr(history, name)[training:]
+        return history
+
+    def _evaluate(self, model, env: gym.Env, target: Any, seed: int) -> dict[str, Any]:
+        low, high = env.observation_space.low.astype(float), env.observation_space.high.astype(float)
+        axes = [np.linspace(lo, hi, self.config.eval_grid) for lo, hi in zip(low, high, strict=True)]
+        grid = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, len(low))
+        errors = []
+        for t in grid:
+            obs, _ = env.reset(seed=seed, options={"target": tuple(t)})
+            info = env.step(model.predict(obs, deterministic=True)[0])[4]
+            errors.append(info["error"] if info.get("valid", True) else float("inf"))
+        errors = np.array(errors)
+        out: dict[str, Any] = {
+            "grid_targets": grid.tolist(),
+            "grid_errors_m": [e if np.isfinite(e) else None for e in errors.tolist()],
+            "grid_hit_rate": float(np.mean(errors <= 0.09)),
+            "grid_median_error_m": float(np.median(errors)),
+        }
+        if target is not None:
+            obs, _ = env.reset(seed=seed, options={"target": tuple(np.asarray(target, dtype=float))})
+            info = env.step(model.predict(obs, deterministic=True)[0])[4]
+            out["target"] = list(np.asarray(target, dtype=float))
+            out["target_error_m"] = (
+                info["error"] if info.get("valid", True) and np.isfinite(info["error"]) else None
+            )
+            out["target_hit"] = bool(info.get("hit", False))
+        return out

@@ -1,0 +1,102 @@
+"""``talos-throw learn``: one learning run of an agent in an action space, at a target."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    parser = subparsers.add_parser(
+        "learn", help="learn to hit a target with an agent in an action space", description=__doc__
+    )
+    parser.add_argument("--agent", default="power", help="power, cmaes, ppo, sac, td3 or a2c (default power)")
+    parser.add_argument("--space", default="latent", help="cdmp, latent, pca or residual (default latent)")
+    parser.add_argument(
+        "--target",
+        nargs=2,
+        type=float,
+        metavar=("D", "H"),
+        default=(1.2, 0.4),
+        help="target (m); for SB3 agents the evaluation target (default 1.2 0.4)",
+    )
+    parser.add_argument("--env", default="throwing/TalosThrow-v0", help="base environment id")
+    parser.add_argument(
+        "--init",
+        choices=["gpr", "default"],
+        default="default",
+        help="episodic agents start from the default throw or the GPR throw for the target",
+    )
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument(
+        "--budget",
+        type=int,
+        default=None,
+        help="throws (episodic: per target, default 60; SB3: training throws, default 2000)",
+    )
+    parser.add_argument("--json", type=Path, metavar="PATH", help="write the result as JSON")
+    parser.add_argument("--plot", type=Path, metavar="PATH", help="save the error curve and the final throw")
+    parser.set_defaults(handler=_run)
+
+
+def _run(args: argparse.Namespace) -> int:
+    import numpy as np
+    from tqdm import tqdm
+
+    import agents
+    from benchmarks.spaces import initial_action, make_space
+    from throwing_env.io import write_json_atomic
+
+    agent = agents.make(args.agent)
+    episodic = args.agent in agents.EPISODIC
+    budget = args.budget if args.budget is not None else (60 if episodic else 2000)
+    if budget < 1:
+        raise ValueError(f"--budget must be a positive number of throws, got {budget}")
+    env = make_space(args.space, args.env)
+    target = tuple(args.target)
+    env.reset(options={"target": target})  # validates the target before any learning
+    bar = tqdm(total=budget, desc=f"{args.agent} / {args.space}", unit="throw")
+
+    def progress(history):
+        bar.update(1)
+        bar.set_postfix(error=f"{history.errors[-1]:.3f}", best=f"{history.best_error:.3f}")
+
+    initial = initial_action(env, target, args.init, args.env) if episodic else None
+    history = agent.run(env, budget, seed=args.seed, target=target, initial=initial, progress=progress)
+    bar.close()
+    result = {
+        "agent": args.agent,
+        "space": args.space,
+        "env": args.env,
+        "target": list(target),
+        "seed": args.seed,
+        "budget": budget,
+        **history.as_dict(),
+    }
+    if not episodic:  # SB3: the final error is the trained policy's throw at the target
+        evaluation = history.extra["evaluation"]
+        result["final_error_m"] = evaluation["target_error_m"]
+        result["target_hit"] = evaluation["target_hit"]
+    result.pop("final_mean", None)
+    hit = result["throws_to_hit"]
+    print(
+        f"{args.agent} in the {args.space} space, target {target}: {len(history)} throws, "
+        + (f"first hit at throw {hit}" if hit else "no hit")
+        + (f", final error {result['final_error_m']:.3f} m" if result["final_error_m"] is not None else "")
+    )
+    if not episodic:
+        ev = history.extra["evaluation"]
+        print(
+            f"trained policy: error {ev['target_error_m']} m at the target, "
+            f"hit rate {ev['grid_hit_rate']:.2f} on a {len(ev['grid_targets'])}-target grid"
+        )
+    if args.json:
+        write_json_atomic(args.json, json.loads(json.dumps(result, default=float)))
+        print(f"wrote {args.json}")
+    if args.plot:
+        from benchmarks.plots import plot_learning_run
+
+        final = np.asarray(history.actions[-1]) if episodic else None
+        print(f"saved {plot_learning_run(args.plot, history, env, target, final)}")
+    return 0

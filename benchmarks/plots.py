@@ -1,0 +1,60 @@
+"""Figures: error-versus-throw curves and pictures of throws."""
+
+from __future__ import annotations
+
+import io
+import os
+from pathlib import Path
+
+import numpy as np
+
+
+def _pyplot():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def save_figure(fig, path: str | os.PathLike) -> Path:
+    from throwing_env.io import write_bytes_atomic
+
+    buffer = io.BytesIO()
+    fig.savefig(buffer, format=Path(path).suffix.lstrip(".") or "png", dpi=120, bbox_inches="tight")
+    _pyplot().close(fig)
+    write_bytes_atomic(path, buffer.getvalue())
+    return Path(path)
+
+
+def plot_learning_run(path, history, env, target, final_action: np.ndarray | None = None) -> Path:
+    """Landing error per throw, and the path of the final throw (spoon and ball) beside it."""
+    plt = _pyplot()
+    fig, (ax, bx) = plt.subplots(1, 2, figsize=(11, 4))
+    errors = np.array([e if np.isfinite(e) else np.nan for e in history.errors])
+    ax.plot(np.arange(1, len(errors) + 1), errors, "o-", ms=3)
+    ax.axhline(0.09, color="g", ls="--", label="hit radius 0.09 m")
+    ax.set_xlabel("throw")
+    ax.set_ylabel("landing error (m)")
+    ax.set_yscale("log")
+    ax.legend()
+    ax.set_title("error per throw")
+    if final_action is not None:
+        env.reset(options={"target": tuple(target), "record_trajectory": True})
+        info = env.step(final_action.astype(env.action_space.dtype))[4]
+        if "trajectory" in info:
+            traj = info["trajectory"]
+            from throwing_env.robot import BASE_HEIGHT
+
+            path_xz = traj["spoon_path"]
+            bx.plot(path_xz[:, 0], path_xz[:, 1] + BASE_HEIGHT, label="hand")
+            ball = traj["ball_position"]
+            bx.plot(ball[:, 0], ball[:, 2], label="ball")
+    bx.plot(*target, "bx", ms=12, mew=2, label="target")
+    bx.set_xlabel("x (m)")
+    bx.set_ylabel("height (m)")
+    bx.set_aspect("equal")
+    bx.legend()
+    bx.set_title("final throw")
+    return save_figure(fig, path)

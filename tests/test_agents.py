@@ -1,0 +1,89 @@
+"""Agents: convergence on a toy task, hits on the real env, every agent on every space."""
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import agents
+from benchmarks.spaces import SPACES, initial_action, make_space
+from tests.toy import QuadraticThrowEnv
+
+
+@pytest.mark.parametrize("name,budget", [("power", 200), ("cmaes", 250)])
+def test_episodic_agents_converge_on_a_quadratic(name, budget):
+    env = QuadraticThrowEnv(dim=6, tol=0.1)
+    hits = []
+    for seed in range(3):
+        history = agents.make(name).run(env, budget, seed=seed, target=(1.5, 0.5))
+        hits.append(history.throws_to_hit)
+        assert history.errors[0] > 0.5  # it had something to learn
+    # Stated bound: a 0.1 hit in 6-D (range 4 per axis) from the box centre within the budget.
+    assert all(h is not None and h <= budget for h in hits), hits
+
+
+@pytest.mark.parametrize("name", ["power", "cmaes"])
+def test_same_seed_same_history(name):
+    env = QuadraticThrowEnv()
+    a = agents.make(name).run(env, 30, seed=4, target=(1.2, 0.4))
+    b = agents.make(name).run(env, 30, seed=4, target=(1.2, 0.4))
+    assert a.errors == b.errors
+    c = agents.make(name).run(env, 30, seed=5, target=(1.2, 0.4))
+    assert c.errors != a.errors
+
+
+@pytest.mark.parametrize("space", ["cdmp", "latent"])
+def test_power_from_gpr_throw_hits_central_target(space):
+    env = make_space(space)
+    target = (1.45, 0.6)
+    history = agents.make("power").run(
+        env, 40, seed=0, target=target, initial=initial_action(env, target, "gpr")
+    )
+    # Stated budget: 40 throws (the GPR throw itself lands within ~5 cm here).
+    assert history.throws_to_hit is not None and history.throws_to_hit <= 40
+
+
+@pytest.mark.parametrize("space", SPACES)
+@pytest.mark.parametrize("name", agents.AGENTS)
+def test_every_agent_runs_on_every_space(name, space):
+    env = make_space(space)
+    budget = 3 if name in agents.EPISODIC else 16
+    initial = initial_action(env, (1.3, 0.5), "default") if name in agents.EPISODIC else None
+    history = agents.make(name).run(env, budget, seed=0, target=(1.3, 0.5), initial=initial)
+    assert 1 <= len(history) <= max(budget, 64)
+    assert len(history.actions[0]) == env.action_space.shape[0]  # in the space's own coordinates
+    if name not in agents.EPISODIC:
+        assert 0.0 <= history.extra["evaluation"]["grid_hit_rate"] <= 1.0
+
+
+def test_sb3_learns_on_toy_task():
+    env = QuadraticThrowEnv(dim=2, tol=0.2)
+    history = agents.make("sac").run(env, 400, seed=0, target=(1.5, 0.5))
+    random_error = np.mean(history.errors[:50])  # the warm-up throws are random
+    assert history.extra["evaluation"]["grid_median_error_m"] < 0.3 * random_error
+
+
+def test_bad_configs():
+    with pytest.raises(ValueError, match="unknown agent"):
+        agents.make("dqn")
+    with pytest.raises(ValueError, match="unknown setting"):
+        agents.make("power", sigmaa=0.1)
+    with pytest.raises(ValueError, match="sigma must be > 0"):
+        agents.make("power", sigma=0.0)
+    with pytest.raises(ValueError, match="budget"):
+        agents.make("cmaes").run(QuadraticThrowEnv(), 0)
+    with pytest.raises(ValueError, match="budget"):
+        agents.make("ppo").run(QuadraticThrowEnv(), -5)
+    with pytest.raises(ValueError, match="unknown action space"):
+        make_space("joint")
+    with pytest.raises(ValueError, match="Box action space"):
+        agents.make("power").run(gym.make("CartPole-v1"), 5)
+
+
+def test_ask_tell_outside_gymnasium():
+    power = agents.make("power")
+    space = gym.spaces.Box(-1.0, 1.0, (3,))
+    power.start(space, None, seed=0)
+    for _ in range(60):
+        x = power.ask()
+        power.tell(x, -float(np.linalg.norm(x - 0.3)))
+    assert np.linalg.norm(power.mean - 0.3) < 0.15
