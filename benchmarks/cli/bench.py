@@ -15,14 +15,56 @@ BENCHMARKS: dict[str, tuple[str, str]] = {
 }
 
 
+#: experiment name -> one-line help; modules in benchmarks.experiments (see EXPERIMENTS there)
+EXPERIMENT_HELP = {
+    "ae-grid": "autoencoder error vs training size and latent dimension (paper Figure 5)",
+    "latent-vs-cdmp": "PoWER in the CDMP space vs the AE latent space (paper Figures 6, 7 top)",
+    "sim-vs-generalised": "PoWER in AE_s vs AE_g latent spaces on the reality gap (Figures 7 bottom, 9)",
+    "agents-x-spaces": "PoWER, CMA-ES, PPO, SAC, TD3 across CDMP, AE, PCA and residual spaces",
+    "throughput": "env throughput, database build and codec training times on this machine",
+}
+
+
 def register(subparsers: argparse._SubParsersAction) -> None:
-    parser = subparsers.add_parser("bench", help="run a benchmark", description=__doc__)
+    parser = subparsers.add_parser("bench", help="run a benchmark or an experiment", description=__doc__)
     names = parser.add_subparsers(dest="benchmark", required=True, metavar="NAME")
     for name, (module_name, help_text) in BENCHMARKS.items():
         sub = names.add_parser(name, help=help_text, description=help_text)
         sub.add_argument("--json", type=Path, metavar="PATH", help="also write the results as JSON")
         importlib.import_module(module_name).add_arguments(sub)
         sub.set_defaults(handler=_run, module=module_name)
+    for name, help_text in EXPERIMENT_HELP.items():
+        sub = names.add_parser(name, help=help_text, description=help_text)
+        sub.add_argument(
+            "--quick", action="store_true", help="a reduced run (under two minutes) for smoke tests"
+        )
+        sub.add_argument("--workers", type=int, default=None, help="parallel cells (default: all cores)")
+        sub.add_argument(
+            "--backend",
+            choices=["local", "ray"],
+            default="local",
+            help="local: joblib on this machine; ray: tasks on a Ray cluster (RAY_ADDRESS)",
+        )
+        sub.add_argument("--out", type=Path, default=None, help=f"results folder (default results/{name})")
+        sub.set_defaults(handler=_run_experiment, experiment=name)
+
+
+def _run_experiment(args: argparse.Namespace) -> int:
+    from tqdm import tqdm
+
+    from benchmarks.experiments import EXPERIMENTS
+
+    module = importlib.import_module(EXPERIMENTS[args.experiment])
+    config = module.Config.quick() if args.quick else module.Config()
+    out = args.out or Path("results") / args.experiment
+    out.mkdir(parents=True, exist_ok=True)
+    total = len(module.cells(config)) if hasattr(module, "cells") else None
+    with tqdm(total=total, desc=args.experiment, unit="cell") as bar:
+        summary = module.run(config, out, backend=args.backend, workers=args.workers, progress=bar.update)
+    text = json.dumps(summary, indent=2, default=str)
+    print(text if len(text) < 6000 else text[:6000] + "\n...")
+    print(f"results in {out} ({summary.get('wall_time_s', 0):.1f} s)")
+    return 0
 
 
 def _run(args: argparse.Namespace) -> int:

@@ -1,0 +1,147 @@
+"""Autoencoder error against training-set size and latent dimension (paper Figure 5).
+
+Cells: latent dimension L x training size x network m; each network is trained on a random
+subset (seed m) of D_AE without its K held-out throws, and scored on those K throws with
+``MSE_pos``, ``MSE_phi`` and ``MSE_theta`` (eq. 14-16, averaged over networks as eq. 18-20).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+
+from benchmarks.experiments.common import finite, write_csv
+from benchmarks.sweep import run_sweep
+
+NAME = "ae-grid"
+METRICS = ("MSE_pos", "MSE_phi", "MSE_theta")
+
+
+@dataclass(frozen=True)
+class Config:
+    latents: tuple[int, ...] = (2, 3, 4, 5, 6, 7, 8, 9, 10)
+    sizes: tuple[int, ...] = (25, 50, 100, 200, 300, 500, 760)
+    networks: int = 10
+    """M networks per cell (different seeds and subsets)."""
+    held_out: int = 40
+    """K held-out throws of D_AE."""
+    max_epochs: int = 4000
+    seed: int = 0
+
+    @classmethod
+    def quick(cls) -> Config:
+        return cls(latents=(2, 4), sizes=(50, 200), networks=1, max_epochs=300)
+
+
+def cells(config: Config) -> list[dict]:
+    return [
+        {
+            "latent": L,
+            "size": n,
+            "network": m,
+            "held_out": config.held_out,
+            "max_epochs": config.max_epochs,
+            "seed": config.seed,
+        }
+        for L in config.latents
+        for n in config.sizes
+        for m in range(config.networks)
+    ]
+
+
+def run_cell(cell: dict) -> dict:
+    from latent_wrappers.codecs import AECodec, AETrainConfig, reconstruction_metrics
+    from latent_wrappers.databases import load_database
+
+    theta = load_database("D_AE").theta
+    order = np.random.default_rng([cell["seed"], 40]).permutation(len(theta))
+    held, pool = order[: cell["held_out"]], order[cell["held_out"] :]
+    rng = np.random.default_rng([cell["seed"], cell["size"], cell["network"]])
+    train = rng.choice(pool, min(cell["size"], len(pool)), replace=False)
+    start = time.perf_counter()
+    codec = AECodec.fit(
+        theta[train],
+        cell["latent"],
+        AETrainConfig(n_networks=1, subset=1.0, seed=cell["network"], max_epochs=cell["max_epochs"]),
+    )
+    return {**reconstruction_metrics(codec, theta[held]), "seconds": time.perf_counter() - start}
+
+
+def run(config: Config, out: Path, backend: str = "local", workers: int | None = None, progress=None) -> dict:
+    start = time.perf_counter()
+    cs = cells(config)
+    results = run_sweep(NAME, cs, run_cell, out, backend, workers, progress)
+    grid = {m: np.zeros((len(config.latents), len(config.sizes))) for m in METRICS}
+    rows = []
+    for i, L in enumerate(config.latents):
+        for j, n in enumerate(config.sizes):
+            rs = [r for c, r in zip(cs, results, strict=True) if c["latent"] == L and c["size"] == n]
+            row = {"latent": L, "size": n}
+            for m in METRICS:
+                grid[m][i, j] = np.mean([r[m] for r in rs])
+                row[m] = grid[m][i, j]
+            rows.append(row)
+    # Plateau: the smallest (L, size) whose MSE_pos is within 10 % of the best cell's.
+    best = grid["MSE_pos"].min()
+    plateau = next(
+        (
+            (L, n)
+            for j, n in enumerate(config.sizes)
+            for i, L in enumerate(config.latents)
+            if grid["MSE_pos"][i, j] <= 1.1 * best
+        ),
+        None,
+    )
+    summary = {
+        "config": asdict(config),
+        "MSE_pos_m": grid["MSE_pos"].tolist(),
+        "MSE_phi_rad": grid["MSE_phi"].tolist(),
+        "MSE_theta": grid["MSE_theta"].tolist(),
+        "plateau": {"latent": plateau[0], "size": plateau[1]} if plateau else None,
+        "at_L4_300": _at(grid, config, 4, 300),
+        "paper": {"latent": 4, "size": 300, "MSE_pos_m": 0.01, "MSE_phi_deg": 3.0},
+        "seconds_per_network": float(np.mean([r["seconds"] for r in results])),
+        "wall_time_s": time.perf_counter() - start,
+    }
+    write_csv(out / f"{NAME}.csv", rows)
+    _plot(out / f"{NAME}.png", grid, config)
+    from throwing_env.io import write_json_atomic
+
+    write_json_atomic(out / f"{NAME}.json", finite(summary))
+    return finite(summary)
+
+
+def _at(grid, config: Config, L: int, n: int):
+    if L in config.latents and n in config.sizes:
+        i, j = config.latents.index(L), config.sizes.index(n)
+        return {
+            "MSE_pos_m": grid["MSE_pos"][i, j],
+            "MSE_phi_deg": float(np.degrees(grid["MSE_phi"][i, j])),
+            "MSE_theta": grid["MSE_theta"][i, j],
+        }
+    return None
+
+
+def _plot(path: Path, grid, config: Config) -> None:
+    from benchmarks.plots import _pyplot, save_figure
+
+    plt = _pyplot()
+    fig, axes = plt.subplots(1, 3, figsize=(14, 4))
+    scale = {
+        "MSE_pos": (1e3, "MSE_pos (mm)"),
+        "MSE_phi": (np.degrees(1.0), "MSE_phi (deg)"),
+        "MSE_theta": (1.0, "MSE_theta"),
+    }
+    for ax, m in zip(axes, METRICS, strict=True):
+        factor, label = scale[m]
+        for i, L in enumerate(config.latents):
+            ax.plot(config.sizes, grid[m][i] * factor, "o-", ms=3, label=f"L = {L}")
+        ax.set_xscale("log")
+        ax.set_yscale("log")
+        ax.set_xlabel("training throws")
+        ax.set_ylabel(label)
+    axes[0].legend(fontsize=7, ncol=2)
+    save_figure(fig, path)
