@@ -99,7 +99,8 @@ class SB3Agent:
         torch.manual_seed(seed)
         history = History()
         # The recorder sits inside the rescaling: it records actions in the env's coordinates.
-        train_env = gym.wrappers.RescaleAction(_Recorder(env, history, progress), -1.0, 1.0)
+        ones = np.ones(space.shape, dtype=np.float32)
+        train_env = gym.wrappers.RescaleAction(_Recorder(env, history, progress), -ones, ones)
         cls = {"ppo": sb3.PPO, "sac": sb3.SAC, "td3": sb3.TD3, "a2c": sb3.A2C}[self.algorithm]
         settings = self._settings(budget)
         if self.algorithm == "td3":

@@ -83,10 +83,10 @@ def run(config: Config, out: Path, backend: str = "local", workers: int | None =
         return iterations(rs, config.budget)
 
     summary: dict = {"config": asdict(config), "wall_time_s": None}
-    for which in ("paper", "large"):
+    for which, key in (("paper", "paper_targets"), ("large", "large_run")):
         a, b = its("AE_s", which), its("AE_g", which)
         p = f_oneway(a, b).pvalue if len(a) > 1 and len(b) > 1 and (a.std() + b.std()) > 0 else float("nan")
-        summary[which] = {
+        summary[key] = {
             "iterations_ae_s": a.tolist(),
             "iterations_ae_g": b.tolist(),
             "mean_ae_s": float(a.mean()),
