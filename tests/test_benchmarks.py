@@ -65,23 +65,41 @@ def test_quick_experiments_write_results(name, tmp_path):
 
 
 @pytest.mark.slow
-def test_ray_backend_against_a_local_head(tmp_path):
+def test_ray_backend_against_a_local_head(tmp_path, monkeypatch):
+    # A throwaway head on loopback only: no token authentication (recent Ray asks for one);
+    # set before Ray is imported, which reads it then.
+    monkeypatch.setenv("RAY_AUTH_MODE", "disabled")
     pytest.importorskip("ray")
     ray_cli = shutil.which("ray")
     if ray_cli is None:
         pytest.skip("ray command not found")
     port = "6391"
-    subprocess.run([ray_cli, "start", "--head", "--node-ip-address=127.0.0.1", f"--port={port}",
-                    "--include-dashboard=false", "--num-cpus=2"], check=True, capture_output=True)
+    env = dict(os.environ)
+    subprocess.run(
+        [
+            ray_cli,
+            "start",
+            "--head",
+            "--node-ip-address=127.0.0.1",
+            f"--port={port}",
+            "--include-dashboard=false",
+            "--num-cpus=2",
+            "--disable-usage-stats",
+        ],
+        check=True,
+        capture_output=True,
+        env=env,
+    )
     try:
-        os.environ["RAY_ADDRESS"] = f"127.0.0.1:{port}"
-        results = run_sweep("ray", [{"x": i} for i in range(4)], square, tmp_path, backend="ray")
-        assert [r["value"] for r in results] == [0, 1, 4, 9]
-        local = run_sweep("ray", [{"x": i} for i in range(4)], square, tmp_path / "local", workers=1)
-        assert [r["value"] for r in local] == [r["value"] for r in results]
+        monkeypatch.setenv("RAY_ADDRESS", f"127.0.0.1:{port}")
+        from benchmarks.experiments import latent_vs_cdmp as exp
+
+        cells = [dict(c, budget=3) for c in exp.cells(exp.Config.quick())[::3]]  # real cells, short runs
+        remote = run_sweep(exp.NAME, cells, exp.run_cell, tmp_path / "ray", backend="ray")
+        local = run_sweep(exp.NAME, cells, exp.run_cell, tmp_path / "local", workers=1)
+        assert remote == local and len(remote) == len(cells)  # the same sweep, the same results
     finally:
-        os.environ.pop("RAY_ADDRESS", None)
         import ray
 
         ray.shutdown()
-        subprocess.run([ray_cli, "stop", "--force"], capture_output=True)
+        subprocess.run([ray_cli, "stop", "--force"], capture_output=True, env=env)
