@@ -100,7 +100,9 @@ def run(config: Config, out: Path, backend: str = "local", workers: int | None =
             "iterations_ae_s": a.tolist(),
             "iterations_ae_g": b.tolist(),
             "anova_p": p,
-            "paper": {"finding": "AE_g faster than AE_s on the real robot"},
+            "first_throw_hits_ae_s": float(np.mean(a == 1)),
+            "first_throw_hits_ae_g": float(np.mean(b == 1)),
+            "paper_reference": {"finding": "AE_g faster than AE_s on the real robot"},
         }
     )
     summary["wall_time_s"] = time.perf_counter() - start
