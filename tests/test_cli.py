@@ -44,7 +44,7 @@ def test_throw_with_parameter_file(tmp_path):
     path.write_text(json.dumps(theta.tolist()))
     out = tmp_path / "out.json"
     assert main(["throw", "--target", "1.2", "0.5", "--params", str(path), "--json", str(out)]) == 0
-    assert json.loads(out.read_text())["landing"][0] == pytest.approx(1.21, abs=0.05)
+    assert json.loads(out.read_text())["landing"][0] == pytest.approx(1.27, abs=0.05)  # tau = 1 s
 
 
 def test_bench_cdmp_writes_keys(tmp_path):

@@ -28,9 +28,9 @@ class PhysicsParams:
     """Ball radius (m)."""
     spoon_length: float = 0.30
     """Length of the spoon's stick from the hand to the cup centre (m)."""
-    spoon_stiffness: float = 30.0
+    spoon_stiffness: float = 8.0
     """Stiffness of the spoon's sprung hinge (Nm/rad)."""
-    spoon_damping: float = 0.3
+    spoon_damping: float = 0.1
     """Damping of the spoon's hinge (Nm s/rad)."""
     friction: float = 0.6
     """Sliding friction between ball and spoon, body and floor."""
@@ -77,8 +77,8 @@ REALITY_GAP = dataclasses.replace(
     joint_damping=3.0,  # more joint friction than the URDF says
     ball_mass=0.08,  # a heavier, larger ball
     ball_radius=0.036,
-    spoon_stiffness=16.0,  # a softer, better damped spoon
-    spoon_damping=0.5,
+    spoon_stiffness=12.0,  # a stiffer, better damped spoon than modelled: less whip
+    spoon_damping=0.2,
     friction=0.8,
     control_delay=0.01,  # 10 ms command latency (shifts the open-loop throw in time only)
     execution_noise=0.01,  # 1 % duration jitter, ~1 mrad reference wobble, per throw
