@@ -25,10 +25,10 @@ GAP = "throwing/TalosThrowRealityGap-v0"
 class Config:
     paper_runs: int = 3
     """Runs per paper target (the paper: 3 targets x 3 runs)."""
-    n_targets: int = 20
+    n_targets: int = 50
     """Random targets of the larger run."""
-    n_seeds: int = 3
-    """Runs per random target."""
+    n_seeds: int = 4
+    """Runs per random target (50 x 4 = 200 runs per latent space)."""
     budget: int = 60
     seed: int = 0
 
