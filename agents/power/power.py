@@ -29,8 +29,8 @@ class PoWERConfig:
     sigma: float = 0.3
     """Initial exploration standard deviation as a fraction of each action dimension's range.
     Swept over 0.05 to 0.4 on 10 random targets from the default throw (budget 60): 0.3 hit in
-    7.8 throws on average in the CDMP space and 10.4 in the AE latent space (0.4: 5.6 and 6.8),
-    0.05 to 0.1 were 2 to 5 times slower. 0.3 keeps more throws valid than 0.4."""
+    7.5 throws on average in the CDMP space and 3.6 in the AE latent space (0.4: 6.3 and 3.7),
+    0.05 to 0.1 were 3 to 8 times slower. 0.3 keeps more throws valid than 0.4."""
     reward_scale: float = 10.0
     """``c`` in ``R = exp(c * reward)``: 10 /m makes a 10 cm better throw weigh e = 2.7 times more."""
     n_best: int = 10

@@ -18,8 +18,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         nargs=2,
         type=float,
         metavar=("D", "H"),
-        default=(1.2, 0.4),
-        help="target (m); for SB3 agents the evaluation target (default 1.2 0.4)",
+        default=(1.0, 0.3),
+        help="target (m); for SB3 agents the evaluation target (default 1.0 0.3)",
     )
     parser.add_argument("--env", default="throwing/TalosThrow-v0", help="base environment id")
     parser.add_argument(
