@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 
 
-def _pyplot():
+def pyplot():
     import matplotlib
 
     matplotlib.use("Agg")
@@ -23,14 +23,14 @@ def save_figure(fig, path: str | os.PathLike) -> Path:
 
     buffer = io.BytesIO()
     fig.savefig(buffer, format=Path(path).suffix.lstrip(".") or "png", dpi=120, bbox_inches="tight")
-    _pyplot().close(fig)
+    pyplot().close(fig)
     write_bytes_atomic(path, buffer.getvalue())
     return Path(path)
 
 
 def plot_learning_run(path, history, env, target, final_action: np.ndarray | None = None) -> Path:
     """Landing error per throw, and the path of the final throw (spoon and ball) beside it."""
-    plt = _pyplot()
+    plt = pyplot()
     fig, (ax, bx) = plt.subplots(1, 2, figsize=(11, 4))
     errors = np.array([e if np.isfinite(e) else np.nan for e in history.errors])
     ax.plot(np.arange(1, len(errors) + 1), errors, "o-", ms=3)

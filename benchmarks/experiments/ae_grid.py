@@ -126,9 +126,9 @@ def _at(grid, config: Config, L: int, n: int):
 
 
 def _plot(path: Path, grid, config: Config) -> None:
-    from benchmarks.plots import _pyplot, save_figure
+    from benchmarks.plots import pyplot, save_figure
 
-    plt = _pyplot()
+    plt = pyplot()
     fig, axes = plt.subplots(1, 3, figsize=(14, 4))
     scale = {
         "MSE_pos": (1e3, "MSE_pos (mm)"),

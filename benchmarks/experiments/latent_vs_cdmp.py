@@ -105,9 +105,9 @@ def run(config: Config, out: Path, backend: str = "local", workers: int | None =
 
 
 def _plot(path: Path, by_space: dict[str, list[dict]], budget: int) -> None:
-    from benchmarks.plots import _pyplot, save_figure
+    from benchmarks.plots import pyplot, save_figure
 
-    plt = _pyplot()
+    plt = pyplot()
     fig, ax = plt.subplots(figsize=(7, 4))
     x = np.arange(1, budget + 1)
     for space, color in (("cdmp", "tab:orange"), ("latent", "tab:blue")):

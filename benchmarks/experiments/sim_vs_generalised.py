@@ -128,9 +128,9 @@ def run(config: Config, out: Path, backend: str = "local", workers: int | None =
 
 
 def _plot(path: Path, a: np.ndarray, b: np.ndarray, budget: int) -> None:
-    from benchmarks.plots import _pyplot, save_figure
+    from benchmarks.plots import pyplot, save_figure
 
-    plt = _pyplot()
+    plt = pyplot()
     fig, ax = plt.subplots(figsize=(6, 4))
     ax.boxplot([a, b], tick_labels=["AE_s (simulated D_s)", "AE_g (generalised D_g)"])
     ax.axhline(budget + 1, color="r", ls=":", label="no hit within budget")
