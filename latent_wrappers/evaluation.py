@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
-from latent_wrappers.databases import RL_QUERIES, ThrowDatabase, data_dir, load_database, load_gpr
+from latent_wrappers.databases import RL_QUERIES, ThrowDatabase, load_database, load_gpr
 from throwing_env.env import TARGET_AREA
 from throwing_env.physics import NOMINAL, REALITY_GAP
 from throwing_env.throw import HIT_RADIUS
@@ -102,4 +102,4 @@ def plot_databases(path: str | os.PathLike, directory: str | os.PathLike | None 
     return path
 
 
-__all__ = ["CASES", "data_dir", "evaluate", "held_out_targets", "plot_databases"]
+__all__ = ["CASES", "evaluate", "held_out_targets", "plot_databases"]

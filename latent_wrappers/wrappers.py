@@ -104,9 +104,8 @@ class ResidualActionWrapper(gym.ActionWrapper):
             raise gym.error.ResetNeeded("call reset() before step()")
         if self.codec is None:
             return theta + self.scale * a
-        if not np.any(a):
-            return theta.copy()
-        return theta + self.codec.decode(z0 + self.scale * a) - self.codec.decode(z0)
+        # The change is taken first: for a = 0 it is exactly 0, so theta is returned unchanged.
+        return theta + (self.codec.decode(z0 + self.scale * a) - self.codec.decode(z0))
 
     def step(self, action):
         theta = self.action(action)

@@ -13,7 +13,7 @@ from gymnasium import spaces
 from throwing_env.cdmp import CDMP
 from throwing_env.layout import DEFAULT_LAYOUT, minimum_jerk_demo
 from throwing_env.physics import NOMINAL, REALITY_GAP, PhysicsParams
-from throwing_env.throw import HIT_RADIUS, ThrowSimulator
+from throwing_env.throw import ThrowSimulator
 
 #: Reward of a throw that could not be executed (IK failure, limits, instability) or never landed.
 INVALID_PENALTY = 4.0
@@ -170,6 +170,7 @@ class TalosThrowEnv(gym.Env):
         self._record_next = record_trajectory
         self._last_result = None
         self._renderer = None
+        self._render_data = None  # one MjData for every rendered frame
 
     # ------------------------------------------------------------------ API
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
@@ -251,10 +252,6 @@ class TalosThrowEnv(gym.Env):
     @property
     def target(self) -> np.ndarray:
         return self._target.copy()
-
-    @property
-    def hit_radius(self) -> float:
-        return HIT_RADIUS
 
 
 def make_reality_gap_env(**kwargs) -> TalosThrowEnv:

@@ -54,7 +54,9 @@ def _renderer(env) -> mujoco.Renderer:
 
 def _set_state(env, qpos: np.ndarray) -> mujoco.MjData:
     sim = env.simulator
-    data = mujoco.MjData(sim.model)
+    if env._render_data is None:
+        env._render_data = mujoco.MjData(sim.model)
+    data = env._render_data
     data.qpos[:] = qpos
     data.mocap_pos[sim.ids.basket_mocap] = [env.target[0], sim.layout.plane_y, env.target[1]]
     mujoco.mj_forward(sim.model, data)

@@ -134,14 +134,9 @@ class ThrowSimulator:
         for _ in range(int(0.4 / self.dt)):
             mujoco.mj_step(m, d)
         d.time = 0.0
-        self.rest_offset = self._ball_cup_offset(d)
         state = np.empty(mujoco.mj_stateSize(m, mujoco.mjtState.mjSTATE_FULLPHYSICS))
         mujoco.mj_getState(m, d, state, mujoco.mjtState.mjSTATE_FULLPHYSICS)
         return state
-
-    def _ball_cup_offset(self, d: mujoco.MjData) -> float:
-        ball = d.qpos[self.ids.ball_qpos : self.ids.ball_qpos + 3]
-        return float(np.linalg.norm(ball - d.site_xpos[self.ids.cup_site]))
 
     # ---------------------------------------------------------------- planning
     def plan(self, theta: np.ndarray, rng: np.random.Generator | None = None):
@@ -261,20 +256,22 @@ class ThrowSimulator:
         return states[:, i : i + 3], states[:, j : j + 3]
 
     def _find_landing(self, states: np.ndarray, target: np.ndarray) -> tuple[int, float] | None:
-        """Index and fraction of the step where the ball comes down through the target height
-        (or reaches the floor), once released; ``None`` if it has not yet."""
+        """Index and fraction of the first step where the ball comes down through the target
+        height (or reaches the floor); ``None`` if it has not yet. Release is judged later, in
+        :meth:`_result`: a ball that never left the cup cannot come down through the height."""
         ball, vel = self._ball(states)
         height = target[1]
         floor = self.physics.ball_radius + 1e-3
         down = (vel[1:, 2] < 0) & (ball[:-1, 2] >= height) & (ball[1:, 2] < height)
         on_floor = ball[1:, 2] <= floor
         candidates = np.flatnonzero(down | on_floor)
-        for k in candidates:
-            if on_floor[k] and not down[k]:
-                return int(k), 1.0
-            z0, z1 = ball[k, 2], ball[k + 1, 2]
-            return int(k), float((z0 - height) / (z0 - z1))
-        return None
+        if len(candidates) == 0:
+            return None
+        k = int(candidates[0])
+        if not down[k]:  # on the floor before coming down through the height
+            return k, 1.0
+        z0, z1 = ball[k, 2], ball[k + 1, 2]
+        return k, float((z0 - height) / (z0 - z1))
 
     def _result(self, states, ctrl, q_ref, times, target, landing, velocity_ratio, ik_error, path, record):
         ids, dt, n_swing = self.ids, self.dt, len(q_ref)

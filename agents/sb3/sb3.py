@@ -120,16 +120,17 @@ class SB3Agent:
         low, high = env.observation_space.low.astype(float), env.observation_space.high.astype(float)
         axes = [np.linspace(lo, hi, self.config.eval_grid) for lo, hi in zip(low, high, strict=True)]
         grid = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, len(low))
-        errors = []
+        errors, hits = [], []
         for t in grid:
             obs, _ = env.reset(seed=seed, options={"target": tuple(t)})
             info = env.step(model.predict(obs, deterministic=True)[0])[4]
             errors.append(info["error"] if info.get("valid", True) else float("inf"))
+            hits.append(bool(info.get("hit", False)))
         errors = np.array(errors)
         out: dict[str, Any] = {
             "grid_targets": grid.tolist(),
             "grid_errors_m": [e if np.isfinite(e) else None for e in errors.tolist()],
-            "grid_hit_rate": float(np.mean(errors <= 0.09)),
+            "grid_hit_rate": float(np.mean(hits)),
             "grid_median_error_m": float(np.median(errors)),
         }
         if target is not None:
