@@ -16,10 +16,15 @@ class PhysicsParams:
 
     timestep: float = 0.002
     """Physics step (s)."""
-    kp: float = 400.0
-    """Position gain of the arm's joint actuators (Nm/rad)."""
-    kv: float = 20.0
-    """Velocity gain of the arm's joint actuators (Nm s/rad)."""
+    servo_bandwidth: float = 40.0
+    """Natural frequency of every arm joint's position servo (rad/s). Gains per joint:
+    ``kp = I * w^2``, ``kv = 2 * zeta * I * w`` with ``I`` the joint's effective inertia (the
+    diagonal of the joint-space mass matrix at the start pose, rotor armature included)."""
+    servo_damping_ratio: float = 1.0
+    """Damping ratio ``zeta`` of the servos (1 = critically damped)."""
+    rotor_armature_scale: float = 1.0
+    """Multiplies every arm joint's reflected rotor inertia (rotor inertia x gear ratio^2 from
+    example-robot-data's ``talos.srdf``: 0.1 kg m^2 each); 1 = the SRDF's values, 0 = none."""
     joint_damping: float = 1.0
     """Viscous damping of each arm joint (Nm s/rad), as in the URDF."""
     ball_mass: float = 0.057
@@ -35,23 +40,63 @@ class PhysicsParams:
     friction: float = 0.6
     """Sliding friction between ball and spoon, body and floor."""
     control_delay: float = 0.0
-    """Delay between command and actuator (s), rounded to physics steps."""
+    """Latency inside the servo loop (s): the servo acts on a joint measurement this old. MuJoCo
+    actuators cannot act on a delayed measurement (their ``delay`` shifts the command only, which
+    moves an open-loop throw in time and nothing else), so it is modelled to first order,
+    ``q(t - d) ~ q(t) - d qd(t)``: the servo's damping drops from ``kv`` to ``kv - kp d`` while
+    the velocity feed-forward still assumes ``kv``. Must stay below ``2 zeta / servo_bandwidth``."""
     execution_noise: float = 0.0
     """Throw-to-throw execution noise: standard deviation of the relative error of the executed
     duration, and (times 0.1 rad) of a smooth offset on the joint references, seeded by ``reset``."""
+    release_variability: float = 0.0
+    """Per-throw offset of the ball's start position in the cup (m): standard deviation along
+    each of the cup floor's two axes, clipped to the room the cup leaves; seeded by ``reset``."""
+    landing_noise: float = 0.0
+    """Measurement noise of the landing point (m), as a camera would report it: standard
+    deviation added to the measured distance and height; seeded by ``reset``. The error,
+    reward and hit flag use the measured point."""
+    base_compliance: float = 0.0
+    """Compliance of the robot's stance about the ankle pitch axis (rad/Nm); 0 = rigid. A
+    positive value adds a sprung hinge (stiffness ``1 / base_compliance``, damping ratio 0.2)
+    at the soles: the arm's reaction torques sway the whole body during the throw."""
 
     def __post_init__(self) -> None:
-        positive = ("timestep", "kp", "kv", "ball_mass", "ball_radius", "spoon_length", "spoon_stiffness")
+        positive = (
+            "timestep",
+            "servo_bandwidth",
+            "servo_damping_ratio",
+            "ball_mass",
+            "ball_radius",
+            "spoon_length",
+            "spoon_stiffness",
+        )
         for name in positive:
             value = getattr(self, name)
             if not (isinstance(value, int | float) and value > 0 and value < float("inf")):
                 raise ValueError(f"physics.{name} must be a positive finite number, got {value!r}")
-        for name in ("joint_damping", "spoon_damping", "friction", "control_delay", "execution_noise"):
+        nonnegative = (
+            "joint_damping",
+            "spoon_damping",
+            "friction",
+            "control_delay",
+            "execution_noise",
+            "release_variability",
+            "landing_noise",
+            "base_compliance",
+            "rotor_armature_scale",
+        )
+        for name in nonnegative:
             value = getattr(self, name)
             if not (isinstance(value, int | float) and 0 <= value < float("inf")):
                 raise ValueError(f"physics.{name} must be a finite number >= 0, got {value!r}")
         if self.timestep > 0.01:
             raise ValueError(f"physics.timestep must be <= 0.01 s for stable contacts, got {self.timestep}")
+        if self.control_delay >= 2 * self.servo_damping_ratio / self.servo_bandwidth:
+            raise ValueError(
+                f"physics.control_delay {self.control_delay} s leaves the servos without damping: it must "
+                f"be < 2 * servo_damping_ratio / servo_bandwidth = "
+                f"{2 * self.servo_damping_ratio / self.servo_bandwidth:.4f} s"
+            )
 
     def replace(self, overrides: dict[str, Any] | None) -> PhysicsParams:
         """A copy with ``overrides`` applied; unknown names raise ``ValueError``."""
@@ -73,13 +118,16 @@ NOMINAL = PhysicsParams()
 #: seeded execution noise. See docs/environment.md for their measured effect.
 REALITY_GAP = dataclasses.replace(
     NOMINAL,
-    kp=250.0,  # a softer position loop: more tracking lag
+    servo_bandwidth=32.0,  # softer position loops than modelled: more tracking lag
     joint_damping=3.0,  # more joint friction than the URDF says
     ball_mass=0.08,  # a heavier, larger ball
     ball_radius=0.036,
     spoon_stiffness=12.0,  # a stiffer, better damped spoon than modelled: less whip
     spoon_damping=0.2,
     friction=0.8,
-    control_delay=0.01,  # 10 ms command latency (shifts the open-loop throw in time only)
+    control_delay=0.01,  # 10 ms latency inside the servo loop: less effective damping
     execution_noise=0.01,  # 1 % duration jitter, ~1 mrad reference wobble, per throw
+    release_variability=0.004,  # the ball sits a few mm off the cup centre, per throw
+    landing_noise=0.02,  # a camera that measures the landing within ~2 cm
+    base_compliance=2e-4,  # the stance sways: 5000 Nm/rad about the ankles
 )

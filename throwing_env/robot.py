@@ -5,8 +5,11 @@ its meshes, never a copied file) and is assembled with :class:`mujoco.MjSpec`:
 
 - the base is fixed upright with the soles on the floor; every joint except the seven of
   the left arm is deleted, which welds those bodies in their zero posture;
-- the seven arm joints get position actuators (gain ``kp``, damping ``kv``) whose force is
-  limited by the URDF's effort limits; robot bodies are gravity-compensated;
+- the seven arm joints get position actuators whose total force, gravity compensation
+  included (``actuatorgravcomp``), is clamped to the URDF's effort limits; rotor armature
+  comes from the SRDF's rotor parameters (rotor inertia x gear ratio^2, read by pinocchio);
+  per-joint gains follow one rule (see :func:`compile_model`);
+- optionally (``base_compliance``) the whole body sways on a sprung ankle hinge;
 - the robot touches only the ball: robot-robot contacts are filtered (the imported convex
   hulls start in deep self-penetration);
 - a spoon hangs from the hand on a sprung, damped hinge (bending in the throwing plane);
@@ -37,6 +40,10 @@ HAND_OFFSET = np.array([0.0, 0.0, -0.0924])
 SPOON_MOUNT_ANGLE = 0.0
 CUP_INNER = 0.085  # inner width of the square cup (m)
 CUP_WALL = 0.03  # wall height (m)
+
+#: Optional sprung hinge at the soles (``PhysicsParams.base_compliance``) and its damping ratio.
+ANKLE_JOINT = "ankle_pitch"
+ANKLE_DAMPING_RATIO = 0.2
 
 _WORLD_BIT = 2  # everything but the ball has this affinity; only the ball has this type
 
@@ -69,6 +76,23 @@ def spoon_directions() -> tuple[np.ndarray, np.ndarray]:
     return stick, opening
 
 
+@functools.cache
+def rotor_armature() -> dict[str, float]:
+    """Reflected rotor inertia of each arm joint (kg m^2): rotor inertia x gear ratio^2 from the
+    ``rotor_params`` of example-robot-data's ``talos.srdf``, loaded by pinocchio."""
+    import pinocchio as pin
+
+    model = pin.buildModelFromUrdf(str(talos_urdf_path()))
+    pin.loadRotorParameters(model, str(talos_data_dir() / "srdf" / "talos.srdf"), False)
+    out = {}
+    for name in ARM_JOINTS:
+        idx = model.joints[model.getJointId(name)].idx_v
+        out[name] = float(model.rotorInertia[idx] * model.rotorGearRatio[idx] ** 2)
+    if not all(v > 0 for v in out.values()):
+        raise RuntimeError(f"talos.srdf gives no rotor parameters for the arm: {out}")
+    return out
+
+
 @dataclass(frozen=True)
 class ModelIds:
     """Indices into the compiled model that the simulation needs."""
@@ -82,6 +106,7 @@ class ModelIds:
     cup_site: int
     hand_site: int
     basket_mocap: int
+    torque_sensor: np.ndarray  # sensordata indices of the arm joints' total actuator torque
 
 
 def build_spec(physics: PhysicsParams) -> mujoco.MjSpec:
@@ -107,13 +132,28 @@ def build_spec(physics: PhysicsParams) -> mujoco.MjSpec:
         geom.friction = [physics.friction, 0.005, 0.0001]
         geom.rgba = [0.75, 0.75, 0.78, 1.0]
 
+    armature = rotor_armature()
     for name in ARM_JOINTS:
         joint = spec.joint(name)
         joint.damping = [physics.joint_damping, 0.0, 0.0]
+        joint.armature = physics.rotor_armature_scale * float(armature[name])
+        # Gravity compensation is the servo's job: it counts against the joint's force clamp
+        # (jnt_actfrcrange, the URDF effort limit), so the total torque never exceeds it.
+        joint.actgravcomp = True
+        if not joint.actfrclimited and not np.any(joint.actfrcrange):
+            raise RuntimeError(f"{name} has no effort limit in the URDF")
         act = spec.add_actuator(name=name, target=name, trntype=mujoco.mjtTrn.mjTRN_JOINT)
-        act.set_to_position(kp=physics.kp, kv=physics.kv)
+        act.set_to_position(kp=1.0, kv=0.0)  # gains per joint: compile_model
         act.ctrlrange = joint.range  # inside the joint range
         act.ctrllimited = True
+    if physics.base_compliance > 0:
+        base.add_joint(
+            name=ANKLE_JOINT,
+            type=mujoco.mjtJoint.mjJNT_HINGE,
+            axis=[0, 1, 0],  # pitch: the throwing plane is x-z
+            pos=[0.0, 0.0, -BASE_HEIGHT],  # at the soles
+            stiffness=[1.0 / physics.base_compliance, 0, 0],
+        )
 
     spec.add_texture(
         name="sky",
@@ -155,6 +195,13 @@ def build_spec(physics: PhysicsParams) -> mujoco.MjSpec:
     spec.add_sensor(
         name="cup", type=mujoco.mjtSensor.mjSENS_FRAMEPOS, objtype=mujoco.mjtObj.mjOBJ_SITE, objname="cup"
     )
+    for name in ARM_JOINTS:  # qfrc_actuator: servo force plus gravity compensation, after the clamp
+        spec.add_sensor(
+            name=f"torque_{name}",
+            type=mujoco.mjtSensor.mjSENS_JOINTACTFRC,
+            objtype=mujoco.mjtObj.mjOBJ_JOINT,
+            objname=name,
+        )
     return spec
 
 
@@ -245,8 +292,44 @@ def _add_basket(world: mujoco.MjsBody) -> None:
     )
 
 
-def compile_model(physics: PhysicsParams) -> tuple[mujoco.MjModel, ModelIds]:
+@dataclass(frozen=True)
+class ServoGains:
+    """Per-joint servo gains: ``kp`` (Nm/rad), ``kv`` (the damping the controller is designed
+    for, Nm s/rad) and ``kv_effective`` (what acts, less the in-loop latency's ``kp d``)."""
+
+    inertia: np.ndarray
+    kp: np.ndarray
+    kv: np.ndarray
+    kv_effective: np.ndarray
+
+
+def compile_model(physics: PhysicsParams, q_start: np.ndarray) -> tuple[mujoco.MjModel, ModelIds, ServoGains]:
+    """Compile the model and set the servo gains by one rule: each arm joint is a critically
+    damped (``servo_damping_ratio``) second-order loop of natural frequency ``servo_bandwidth``
+    around its effective inertia ``I`` at ``q_start`` (mass-matrix diagonal, armature included):
+    ``kp = I w^2``, ``kv = 2 zeta I w``. The in-loop latency ``d`` (``control_delay``) acts as
+    ``kv - kp d`` (first-order model of a delayed measurement)."""
     model = build_spec(physics).compile()
+    arm = [model.joint(name) for name in ARM_JOINTS]
+    dofs = np.array([model.jnt_dofadr[j.id] for j in arm])
+    data = mujoco.MjData(model)
+    data.qpos[[model.jnt_qposadr[j.id] for j in arm]] = q_start
+    mujoco.mj_forward(model, data)
+    mass = np.empty((model.nv, model.nv))
+    mujoco.mj_fullM(model, data, mass)
+    inertia = mass[dofs, dofs]
+    w, zeta = physics.servo_bandwidth, physics.servo_damping_ratio
+    kp, kv = inertia * w**2, 2 * zeta * inertia * w
+    kv_eff = kv - kp * physics.control_delay
+    for i, name in enumerate(ARM_JOINTS):
+        a = model.actuator(name).id
+        model.actuator_gainprm[a, 0] = kp[i]
+        model.actuator_biasprm[a, 1:3] = -kp[i], -kv_eff[i]
+    if physics.base_compliance > 0:
+        ankle = model.jnt_dofadr[model.joint(ANKLE_JOINT).id]
+        model.dof_damping[ankle] = (
+            2 * ANKLE_DAMPING_RATIO * np.sqrt(mass[ankle, ankle] / physics.base_compliance)
+        )
     arm = [model.joint(name) for name in ARM_JOINTS]
     ids = ModelIds(
         arm_qpos=np.array([model.jnt_qposadr[j.id] for j in arm]),
@@ -258,5 +341,6 @@ def compile_model(physics: PhysicsParams) -> tuple[mujoco.MjModel, ModelIds]:
         cup_site=model.site("cup").id,
         hand_site=model.site("hand").id,
         basket_mocap=int(model.body_mocapid[model.body("basket").id]),
+        torque_sensor=np.array([model.sensor_adr[model.sensor(f"torque_{n}").id] for n in ARM_JOINTS]),
     )
-    return model, ids
+    return model, ids, ServoGains(inertia, kp, kv, kv_eff)

@@ -18,7 +18,7 @@ from throwing_env.cdmp import CDMP
 from throwing_env.kinematics import ArmIK
 from throwing_env.layout import DEFAULT_LAYOUT, PlanarThrowLayout
 from throwing_env.physics import PhysicsParams
-from throwing_env.robot import ARM_JOINTS, compile_model
+from throwing_env.robot import ARM_JOINTS, CUP_INNER, compile_model
 
 #: The trajectory keeps running this long after tau while the primitive settles on its goal (s).
 SETTLE_TIME = 0.25
@@ -35,6 +35,9 @@ HIT_RADIUS = 0.09  # a hit is a landing error <= 0.09 m (paper, section 4.2)
 
 # URDF velocity limits of the arm joints (rad/s); MuJoCo's URDF import drops them.
 VELOCITY_LIMITS = np.array([2.7, 3.66, 4.58, 4.58, 1.95, 1.76, 1.76])
+#: A throw is invalid (``torque_limit``) once one joint's total torque has been at its URDF
+#: effort limit (the actuator clamp) for longer than this, in total over the throw (s).
+TORQUE_SATURATION_TOL = 0.02
 
 
 @dataclass
@@ -51,7 +54,9 @@ class ThrowResult:
     release_velocity: np.ndarray  # (vx, vz) in m/s
     max_tracking_error: float
     velocity_limit_ratio: float
+    torque_limit_ratio: float
     torque_saturation: float
+    torque_saturation_time: float
     ik_error: float
     n_physics_steps: int
     trajectory: dict[str, np.ndarray] | None = field(default=None, repr=False)
@@ -68,7 +73,9 @@ class ThrowResult:
             "release_velocity": self.release_velocity.copy(),
             "max_tracking_error": self.max_tracking_error,
             "velocity_limit_ratio": self.velocity_limit_ratio,
+            "torque_limit_ratio": self.torque_limit_ratio,
             "torque_saturation": self.torque_saturation,
+            "torque_saturation_time": self.torque_saturation_time,
             "ik_error": self.ik_error,
             "n_physics_steps": self.n_physics_steps,
         }
@@ -78,8 +85,8 @@ class ThrowResult:
 
 
 @functools.cache
-def _compiled(physics: PhysicsParams):
-    return compile_model(physics)
+def _compiled(physics: PhysicsParams, layout: PlanarThrowLayout = DEFAULT_LAYOUT):
+    return compile_model(physics, start_configuration(layout))
 
 
 @functools.cache
@@ -109,16 +116,16 @@ class ThrowSimulator:
 
     def __init__(self, physics: PhysicsParams, layout: PlanarThrowLayout = DEFAULT_LAYOUT) -> None:
         self.physics, self.layout = physics, layout
-        self.model, self.ids = _compiled(physics)
+        self.model, self.ids, self.gains = _compiled(physics, layout)
         self.data = mujoco.MjData(self.model)
         self.dmp = CDMP()
         self.ik = ArmIK()
         self.q_start = start_configuration(layout)
         self.dt = self.model.opt.timestep
-        self.delay_steps = int(round(physics.control_delay / self.dt))
         self.force_limit = self.model.jnt_actfrcrange[[self.model.joint(n).id for n in ARM_JOINTS], 1]
         self._rollout = rollout.Rollout(nthread=0)
         self._nq, self._nv = self.model.nq, self.model.nv
+        self._nsens = self.model.nsensordata  # rows of _run: state, then sensordata (cup first)
         self.initial_state = self._settled_state()
 
     # ----------------------------------------------------------------- set-up
@@ -134,9 +141,29 @@ class ThrowSimulator:
         for _ in range(int(0.4 / self.dt)):
             mujoco.mj_step(m, d)
         d.time = 0.0
+        # The cup floor's axes in the world (stick and hinge axis), for the ball's start offset.
+        self._cup_axes = d.site_xmat[ids.cup_site].reshape(3, 3)[:, :2].copy()
         state = np.empty(mujoco.mj_stateSize(m, mujoco.mjtState.mjSTATE_FULLPHYSICS))
         mujoco.mj_getState(m, d, state, mujoco.mjtState.mjSTATE_FULLPHYSICS)
         return state
+
+    def start_state(self, rng: np.random.Generator | None = None) -> np.ndarray:
+        """The settled start state; with ``release_variability`` the ball sits off the cup
+        centre by a seeded offset (clipped to the room the cup leaves)."""
+        std = self.physics.release_variability
+        if rng is None or std <= 0:
+            return self.initial_state
+        room = CUP_INNER / 2 - self.physics.ball_radius - 1e-3
+        offset = np.clip(std * rng.standard_normal(2), -room, room)
+        state = self.initial_state.copy()
+        i = 1 + self.ids.ball_qpos
+        state[i : i + 3] += self._cup_axes @ offset
+        return state
+
+    def controls(self, q_ref: np.ndarray, qd_ref: np.ndarray) -> np.ndarray:
+        """Position-servo commands with velocity feed-forward for the designed damping ``kv``."""
+        ctrl = q_ref + (self.gains.kv / self.gains.kp) * qd_ref
+        return np.clip(ctrl, self.model.actuator_ctrlrange[:, 0], self.model.actuator_ctrlrange[:, 1])
 
     # ---------------------------------------------------------------- planning
     def plan(self, theta: np.ndarray, rng: np.random.Generator | None = None):
@@ -205,14 +232,11 @@ class ThrowSimulator:
                 velocity_ratio=velocity_ratio,
                 ik_error=ik_error,
             )
-        p = self.physics
-        ctrl = q_ref + (p.kv / p.kp) * qd_ref  # velocity feed-forward through the position servo
-        if self.delay_steps:
-            ctrl = np.vstack([np.repeat(ctrl[:1], self.delay_steps, axis=0), ctrl])[: len(ctrl)]
-        ctrl = np.clip(ctrl, self.model.actuator_ctrlrange[:, 0], self.model.actuator_ctrlrange[:, 1])
+        ctrl = self.controls(q_ref, qd_ref)
+        start = self.start_state(rng)
 
         # The swing, then the held end pose in chunks until the ball comes down.
-        states = [self._run(self.initial_state, ctrl)]
+        states = [self._run(start, ctrl)]
         hold = np.repeat(ctrl[-1:], FLIGHT_CHUNK, axis=0)
         landing = self._find_landing(states[0], target)
         offset, max_chunks = 0, int(np.ceil(MAX_FLIGHT_TIME / (FLIGHT_CHUNK * self.dt)))
@@ -220,24 +244,22 @@ class ThrowSimulator:
             if landing is not None:
                 break
             offset += len(states[-1]) - 1  # the new chunk is searched together with the last state
-            states.append(self._run(states[-1][-1, :-3], hold))
+            states.append(self._run(states[-1][-1, : -self._nsens], hold))
             found = self._find_landing(np.concatenate([states[-2][-1:], states[-1]]), target)
             landing = None if found is None else (found[0] + offset, found[1])
         states = np.concatenate(states)
-        if not np.all(np.isfinite(states)) or np.abs(states[:, 1 + self._nq : -3]).max() > 1e3:
+        if not np.all(np.isfinite(states)) or np.abs(states[:, 1 + self._nq : -self._nsens]).max() > 1e3:
             return _invalid_result(
                 "unstable", "the simulation diverged", velocity_ratio=velocity_ratio, ik_error=ik_error
             )
-        return self._result(
-            states, ctrl, q_ref, times, target, landing, velocity_ratio, ik_error, path, record
-        )
+        return self._result(states, q_ref, times, target, landing, ik_error, path, record, rng)
 
     def _run(self, state: np.ndarray, ctrl: np.ndarray) -> np.ndarray:
         """Roll out ``ctrl`` from ``state``; rows are the state after each step followed by the
-        cup position sensor."""
+        sensordata (cup position, then the arm joints' total actuator torques)."""
         n = len(ctrl)
         out = np.empty((1, n, len(state)))
-        cup = np.empty((1, n, 3))
+        cup = np.empty((1, n, self._nsens))
         self._rollout.rollout(
             [self.model],
             [self.data],
@@ -273,11 +295,47 @@ class ThrowSimulator:
         z0, z1 = ball[k, 2], ball[k + 1, 2]
         return k, float((z0 - height) / (z0 - z1))
 
-    def _result(self, states, ctrl, q_ref, times, target, landing, velocity_ratio, ik_error, path, record):
+    def executed_limits(self, states: np.ndarray) -> dict:
+        """Limits measured on the executed motion (rows of :meth:`_run`, any length): peak joint
+        velocity / URDF limit, peak total joint torque / URDF effort limit (<= 1: the clamp
+        bounds it), the fraction of steps with some joint at the clamp, the longest total time
+        one joint spent there, and the reason the throw is invalid (``""`` if none)."""
+        velocity = np.abs(states[:, 1 + self._nq + self.ids.arm_dof]) / VELOCITY_LIMITS
+        sensors = states[:, len(states[0]) - self._nsens :]
+        torque = np.abs(sensors[:, self.ids.torque_sensor]) / self.force_limit
+        at_clamp = torque >= 1.0 - 1e-9
+        saturation_time = float(at_clamp.sum(axis=0).max() * self.dt)
+        out = {
+            "velocity_limit_ratio": float(velocity.max()),
+            "torque_limit_ratio": float(torque.max()),
+            "torque_saturation": float(np.mean(at_clamp.any(axis=1))),
+            "torque_saturation_time": saturation_time,
+            "reason": "",
+        }
+        if out["velocity_limit_ratio"] > 1.0:
+            k, j = np.unravel_index(np.argmax(velocity), velocity.shape)
+            out["reason"] = (
+                f"velocity_limit: {ARM_JOINTS[j]} reached {velocity[k, j]:.2f} x its velocity limit "
+                f"at t = {(k + 1) * self.dt:.3f} s"
+            )
+        elif saturation_time > TORQUE_SATURATION_TOL:
+            j = int(np.argmax(at_clamp.sum(axis=0)))
+            out["reason"] = (
+                f"torque_limit: {ARM_JOINTS[j]} at its effort limit for {saturation_time:.3f} s "
+                f"(tolerance {TORQUE_SATURATION_TOL} s)"
+            )
+        return out
+
+    def _result(self, states, q_ref, times, target, landing, ik_error, path, record, rng=None):
         ids, dt, n_swing = self.ids, self.dt, len(q_ref)
+        limits = self.executed_limits(states)
+        if limits["reason"]:
+            reason, detail = limits["reason"].split(": ", 1)
+            return _invalid_result(reason, detail, ik_error=ik_error, limits=limits)
         ball, ball_vel = self._ball(states)
+        cup = states[:, len(states[0]) - self._nsens :][:, :3]
         # Release: the last moment the ball was near the cup, during the swing or after.
-        near = np.linalg.norm(ball - states[:, -3:], axis=1) < RELEASE_DISTANCE
+        near = np.linalg.norm(ball - cup, axis=1) < RELEASE_DISTANCE
         released = not near[-1]
         release_index = min(int(np.flatnonzero(near)[-1]) + 1 if near.any() else 0, len(states) - 1)
 
@@ -287,13 +345,12 @@ class ThrowSimulator:
             k, frac = landing
             p = ball[k] + frac * (ball[k + 1] - ball[k])
             point = np.array([p[0], p[2]])
+            if rng is not None and self.physics.landing_noise > 0:  # what a camera would report
+                point = point + self.physics.landing_noise * rng.standard_normal(2)
             error = float(np.linalg.norm(point - target))
         qpos_arm = states[:n_swing, 1 + ids.arm_qpos]
         qvel_arm = states[:n_swing, 1 + self._nq + ids.arm_dof]
         tracking = float(np.max(np.abs(qpos_arm - q_ref)))
-        # Position servo force (before the joint's force limit clamps it).
-        force = self.physics.kp * (ctrl - qpos_arm) - self.physics.kv * qvel_arm
-        saturation = float(np.mean(np.any(np.abs(force) >= self.force_limit, axis=1)))
         valid = landing is not None and released
         reason = "" if valid else ("no_release" if not released else "no_landing")
         trajectory = None
@@ -318,8 +375,10 @@ class ThrowSimulator:
             release_time=release_index * dt if released else float("inf"),
             release_velocity=ball_vel[release_index, [0, 2]].copy(),
             max_tracking_error=tracking,
-            velocity_limit_ratio=velocity_ratio,
-            torque_saturation=saturation,
+            velocity_limit_ratio=limits["velocity_limit_ratio"],
+            torque_limit_ratio=limits["torque_limit_ratio"],
+            torque_saturation=limits["torque_saturation"],
+            torque_saturation_time=limits["torque_saturation_time"],
             ik_error=ik_error,
             n_physics_steps=len(states),
             trajectory=trajectory,
@@ -333,9 +392,15 @@ class _Invalid(Exception):
 
 
 def _invalid_result(
-    reason: str, detail: str, velocity_ratio: float = float("inf"), ik_error: float = float("inf")
+    reason: str,
+    detail: str,
+    velocity_ratio: float = float("inf"),
+    ik_error: float = float("inf"),
+    limits: dict | None = None,
 ) -> ThrowResult:
+    """A throw that was not executed (or broke a limit while executed: ``limits``)."""
     missing = np.array([np.inf, np.inf])
+    limits = limits or {}
     return ThrowResult(
         valid=False,
         invalid_reason=f"{reason}: {detail}",
@@ -346,8 +411,10 @@ def _invalid_result(
         release_time=float("inf"),
         release_velocity=missing,
         max_tracking_error=float("inf"),
-        velocity_limit_ratio=velocity_ratio,
-        torque_saturation=float("inf"),
+        velocity_limit_ratio=limits.get("velocity_limit_ratio", velocity_ratio),
+        torque_limit_ratio=limits.get("torque_limit_ratio", float("inf")),
+        torque_saturation=limits.get("torque_saturation", float("inf")),
+        torque_saturation_time=limits.get("torque_saturation_time", float("inf")),
         ik_error=ik_error,
         n_physics_steps=0,
     )
