@@ -349,7 +349,6 @@ class ThrowSimulator:
                 point = point + self.physics.landing_noise * rng.standard_normal(2)
             error = float(np.linalg.norm(point - target))
         qpos_arm = states[:n_swing, 1 + ids.arm_qpos]
-        qvel_arm = states[:n_swing, 1 + self._nq + ids.arm_dof]
         tracking = float(np.max(np.abs(qpos_arm - q_ref)))
         valid = landing is not None and released
         reason = "" if valid else ("no_release" if not released else "no_landing")

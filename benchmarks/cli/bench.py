@@ -12,6 +12,7 @@ BENCHMARKS: dict[str, tuple[str, str]] = {
     "cdmp": ("benchmarks.cdmp_speed", "CDMP integration: batched against one at a time"),
     "env": ("benchmarks.env_speed", "environment throughput against the physics floor; batch API"),
     "reach": ("benchmarks.reachability", "target-area reachability (n x n grid) and the reality gap effect"),
+    "gap": ("benchmarks.gap", "reality gap per component: landing shift and GPR hit rates on a target grid"),
 }
 
 
