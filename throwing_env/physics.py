@@ -119,15 +119,16 @@ NOMINAL = PhysicsParams()
 REALITY_GAP = dataclasses.replace(
     NOMINAL,
     servo_bandwidth=32.0,  # softer position loops than modelled: more tracking lag
-    joint_damping=3.0,  # more joint friction than the URDF says
     ball_mass=0.08,  # a heavier, larger ball
     ball_radius=0.036,
     spoon_stiffness=12.0,  # a stiffer, better damped spoon than modelled: less whip
     spoon_damping=0.2,
     friction=0.8,
-    control_delay=0.01,  # 10 ms latency inside the servo loop: less effective damping
-    execution_noise=0.01,  # 1 % duration jitter, ~1 mrad reference wobble, per throw
-    release_variability=0.004,  # the ball sits a few mm off the cup centre, per throw
-    landing_noise=0.02,  # a camera that measures the landing within ~2 cm
-    base_compliance=2e-4,  # the stance sways: 5000 Nm/rad about the ankles
+    control_delay=0.02,  # 20 ms latency inside the servo loop: less effective damping
+    execution_noise=0.04,  # 4 % duration jitter, ~4 mrad reference wobble, per throw
+    release_variability=0.008,  # the ball sits up to ~8 mm off the cup centre, per throw
+    landing_noise=0.04,  # a camera that measures the landing within ~4 cm (1 sigma per axis)
+    base_compliance=5e-4,  # the stance sways: 2000 Nm/rad about the ankles
+    # Calibrated (with rotor_armature_scale = 0, see docs/environment.md) so that the "real" GPR
+    # built from D_r on this gap hits 48 % of a 5 x 5 grid on its first throw.
 )
