@@ -23,7 +23,9 @@ INFO_KEYS = {
     "release_velocity",
     "max_tracking_error",
     "velocity_limit_ratio",
+    "torque_limit_ratio",
     "torque_saturation",
+    "torque_saturation_time",
     "ik_error",
     "action_clipped",
     "target",
@@ -103,9 +105,12 @@ def test_reality_gap_lands_elsewhere_and_is_noisy(default_throw):
 def test_physics_overrides():
     env = gym.make(IDS[0], physics={"ball_mass": 0.08})
     assert env.unwrapped.physics.ball_mass == 0.08
-    assert env.unwrapped.physics.kp == NOMINAL.kp
+    assert env.unwrapped.physics.servo_bandwidth == NOMINAL.servo_bandwidth
     gap = gym.make(IDS[1], physics={"control_delay": 0.0})
-    assert gap.unwrapped.physics.control_delay == 0.0 and gap.unwrapped.physics.kp == REALITY_GAP.kp
+    assert gap.unwrapped.physics.control_delay == 0.0
+    assert gap.unwrapped.physics.servo_bandwidth == REALITY_GAP.servo_bandwidth
+    with pytest.raises(ValueError, match="control_delay"):  # latency beyond the servo's damping
+        gym.make(IDS[0], physics={"control_delay": 0.06})
     with pytest.raises(ValueError, match="unknown physics parameter"):
         gym.make(IDS[0], physics={"gravity": 1.0})
     with pytest.raises(ValueError, match="ball_mass"):
@@ -156,7 +161,13 @@ def test_invalid_throw_gets_penalty_and_next_reset_works(default_throw):
     _, reward, terminated, _, info = env.step(wild)
     assert terminated and not info["valid"]
     assert reward == -INVALID_PENALTY
-    assert info["invalid_reason"].split(":")[0] in {"velocity_limit", "ik_failure", "unstable", "no_release"}
+    assert info["invalid_reason"].split(":")[0] in {
+        "velocity_limit",
+        "torque_limit",
+        "ik_failure",
+        "unstable",
+        "no_release",
+    }
     assert info["error"] == np.inf and np.all(info["landing"] == np.inf)
     env.reset(options={"target": (1.6, 0.5)})
     assert env.step(default_throw)[4]["valid"]
@@ -223,3 +234,85 @@ def test_rgb_array_render_shows_the_throw(default_throw):
     after = env.render()
     assert before.shape == after.shape == (120, 160, 3) and before.dtype == np.uint8
     assert np.abs(after.astype(int) - before.astype(int)).sum() > 0  # the arm moved, a path is drawn
+
+
+# ----------------------------------------------------------------- robot limits, reality gap
+SLOW_TAU = 1.35  # slow enough to stay inside every limit with the SRDF's rotor armature
+
+
+def _throw(default_throw, tau):
+    theta = np.array(default_throw, copy=True)
+    theta[75] = tau
+    return theta
+
+
+@pytest.mark.parametrize("tau", [0.6, 0.7])
+def test_total_joint_torque_never_exceeds_the_urdf_limit(default_throw, tau):
+    env = gym.make(IDS[0])
+    env.reset(options={"target": (1.6, 0.5)})
+    info = env.step(_throw(default_throw, tau))[4]
+    # Executed (not rejected on its references): the ratios are measured on the motion.
+    assert np.isfinite(info["torque_limit_ratio"]) and np.isfinite(info["velocity_limit_ratio"])
+    assert 0.5 < info["torque_limit_ratio"] <= 1.0 + 1e-9, info["torque_limit_ratio"]
+
+
+def test_torque_clamp_includes_gravity_compensation():
+    from throwing_env.robot import ARM_JOINTS
+    from throwing_env.throw import ThrowSimulator
+
+    sim = ThrowSimulator(NOMINAL)
+    joints = [sim.model.joint(n).id for n in ARM_JOINTS]
+    assert sim.model.jnt_actgravcomp[joints].all() and sim.model.jnt_actfrclimited[joints].all()
+    assert np.all(sim.model.dof_armature[sim.ids.arm_dof] > 0)  # rotor inertia from the SRDF
+    assert len(np.unique(sim.gains.kp.round(3))) > 1  # per-joint gains
+
+
+def test_over_fast_throw_is_invalid_on_its_executed_motion(default_throw):
+    env = gym.make(IDS[0])
+    env.reset(options={"target": (1.6, 0.5)})
+    info = env.step(_throw(default_throw, 0.6))[4]
+    assert not info["valid"]
+    reason = info["invalid_reason"]
+    assert reason.split(":")[0] in {"velocity_limit", "torque_limit"}, reason
+    assert "needs" not in reason  # not the reference pre-check: measured on the executed motion
+    assert info["velocity_limit_ratio"] > 1.0 or info["torque_saturation_time"] > 0.02
+
+
+def test_control_delay_changes_the_landing(default_throw):
+    landings = []
+    for physics in (None, {"control_delay": 0.01}):
+        env = gym.make(IDS[0], physics=physics)
+        env.reset(seed=0, options={"target": (1.0, 0.5)})
+        info = env.step(_throw(default_throw, SLOW_TAU))[4]
+        assert info["valid"], info["invalid_reason"]
+        landings.append(info["landing"])
+    assert np.linalg.norm(landings[1] - landings[0]) > 1e-3
+
+
+def _gap_components():
+    from benchmarks.gap import components
+
+    return components(NOMINAL, REALITY_GAP)
+
+
+@pytest.mark.parametrize("component", sorted(_gap_components()))
+def test_each_reality_gap_field_changes_the_landing(default_throw, component):
+    fields = _gap_components()[component]
+    landings = []
+    for physics in (None, fields):
+        env = gym.make(IDS[0], physics=physics)
+        env.reset(seed=0, options={"target": (1.0, 0.5)})
+        info = env.step(_throw(default_throw, SLOW_TAU))[4]
+        assert info["valid"], info["invalid_reason"]
+        landings.append(info["landing"])
+    assert np.linalg.norm(landings[1] - landings[0]) > 1e-3, component
+
+
+def test_reality_gap_noise_is_seeded(default_throw):
+    env = gym.make(IDS[1])
+    out = []
+    for seed in (3, 3, 4):
+        env.reset(seed=seed, options={"target": (1.0, 0.5)})
+        out.append(env.step(_throw(default_throw, SLOW_TAU))[4]["landing"])
+    np.testing.assert_array_equal(out[0], out[1])
+    assert not np.array_equal(out[0], out[2])
