@@ -329,9 +329,6 @@ class ThrowSimulator:
     def _result(self, states, q_ref, times, target, landing, ik_error, path, record, rng=None):
         ids, dt, n_swing = self.ids, self.dt, len(q_ref)
         limits = self.executed_limits(states)
-        if limits["reason"]:
-            reason, detail = limits["reason"].split(": ", 1)
-            return _invalid_result(reason, detail, ik_error=ik_error, limits=limits)
         ball, ball_vel = self._ball(states)
         cup = states[:, len(states[0]) - self._nsens :][:, :3]
         # Release: the last moment the ball was near the cup, during the swing or after.
@@ -352,6 +349,9 @@ class ThrowSimulator:
         tracking = float(np.max(np.abs(qpos_arm - q_ref)))
         valid = landing is not None and released
         reason = "" if valid else ("no_release" if not released else "no_landing")
+        if limits["reason"]:  # executed, but not as a TALOS arm could: no landing counts
+            valid, reason = False, limits["reason"]
+            point, error = np.array([np.inf, np.inf]), np.inf
         trajectory = None
         if record:
             end = len(states) if landing is None else landing[0] + 2  # stop the film at the landing
@@ -363,6 +363,8 @@ class ThrowSimulator:
                 "reference_time": times,
                 "spoon_path": path,  # (x, z, rot_y) of the hand in the base frame
                 "ball_position": ball.copy(),
+                # Total arm joint torques (servo + gravity compensation, after the clamp), Nm.
+                "joint_torque": states[:, len(states[0]) - self._nsens :][:, ids.torque_sensor].copy(),
             }
         return ThrowResult(
             valid=valid,
@@ -391,15 +393,10 @@ class _Invalid(Exception):
 
 
 def _invalid_result(
-    reason: str,
-    detail: str,
-    velocity_ratio: float = float("inf"),
-    ik_error: float = float("inf"),
-    limits: dict | None = None,
+    reason: str, detail: str, velocity_ratio: float = float("inf"), ik_error: float = float("inf")
 ) -> ThrowResult:
-    """A throw that was not executed (or broke a limit while executed: ``limits``)."""
+    """A throw that was not executed (or diverged)."""
     missing = np.array([np.inf, np.inf])
-    limits = limits or {}
     return ThrowResult(
         valid=False,
         invalid_reason=f"{reason}: {detail}",
@@ -410,10 +407,10 @@ def _invalid_result(
         release_time=float("inf"),
         release_velocity=missing,
         max_tracking_error=float("inf"),
-        velocity_limit_ratio=limits.get("velocity_limit_ratio", velocity_ratio),
-        torque_limit_ratio=limits.get("torque_limit_ratio", float("inf")),
-        torque_saturation=limits.get("torque_saturation", float("inf")),
-        torque_saturation_time=limits.get("torque_saturation_time", float("inf")),
+        velocity_limit_ratio=velocity_ratio,
+        torque_limit_ratio=float("inf"),
+        torque_saturation=float("inf"),
+        torque_saturation_time=float("inf"),
         ik_error=ik_error,
         n_physics_steps=0,
     )
