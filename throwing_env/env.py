@@ -75,7 +75,11 @@ class TalosThrowEnv(gym.Env):
     ## Description
     A MuJoCo model of the TALOS humanoid (example-robot-data's URDF and meshes) stands fixed
     and upright. Its seven left-arm joints are position-controlled and follow joint references
-    that pinocchio inverse kinematics computes from a planar Cartesian DMP of the hand: x, z
+    (servo gains per joint: ``kp = I w^2``, ``kv = 2 zeta I w`` from each joint's effective
+    inertia ``I`` at the start pose, rotor armature from the SRDF included; ``w`` =
+    ``servo_bandwidth``; gravity compensation runs through the actuators, so the total joint
+    torque is clamped to the URDF effort limit) that pinocchio inverse kinematics computes
+    from a planar Cartesian DMP of the hand: x, z
     and the rotation about y move in the sagittal plane of the left shoulder, the other three
     task coordinates stay fixed, start and goal pose are fixed. The hand holds a passive,
     elastic spoon (a stick with a cup on a sprung, damped hinge); a free ball rests in the
@@ -96,8 +100,11 @@ class TalosThrowEnv(gym.Env):
     ## Rewards
     ``reward = -error`` with ``error = ||q_d - q_a||`` (paper, eq. 17) between the target and
     the landing point, the point where the ball comes down through the target's height (or
-    reaches the floor first). Throws that cannot be executed (IK failure, joint velocity limit,
-    simulation instability) or whose ball never leaves the spoon get ``-4.0`` (``INVALID_PENALTY``)
+    reaches the floor first). Throws that cannot be executed (IK failure, a reference over the
+    joint velocity limits, simulation instability), that a TALOS arm could not execute
+    (measured on the executed motion: a joint velocity over its URDF limit, ``velocity_limit``,
+    or one joint's torque at its URDF effort limit for more than 0.02 s in total,
+    ``torque_limit``) or whose ball never leaves the spoon get ``-4.0`` (``INVALID_PENALTY``)
     and ``info["valid"] = False`` with the reason. Quantities a throw did not produce (the
     error and landing point of an invalid throw, the release of a ball that stayed in the
     cup) are ``inf``, never NaN, so infos compare equal and stack in vector envs.
@@ -113,8 +120,11 @@ class TalosThrowEnv(gym.Env):
     ## Info
     ``valid``, ``invalid_reason``, ``landing`` (d, h), ``error`` (m), ``hit`` (error <= 0.09 m),
     ``released``, ``release_time`` (s), ``release_velocity`` (vx, vz m/s),
-    ``max_tracking_error`` (rad), ``velocity_limit_ratio`` (largest |qd_ref| / URDF limit),
-    ``torque_saturation`` (fraction of swing steps with an actuator at its force limit),
+    ``max_tracking_error`` (rad), ``velocity_limit_ratio`` (peak executed |qd| / URDF limit;
+    the reference's for a throw rejected before execution), ``torque_limit_ratio`` (peak total
+    joint torque / URDF effort limit, never above 1: the clamp), ``torque_saturation``
+    (fraction of steps with a joint at the clamp), ``torque_saturation_time`` (longest total
+    time one joint spent there, s),
     ``ik_error``, ``n_physics_steps``, ``action_clipped``, ``target``; with
     ``record_trajectory=True`` (or ``options={"record_trajectory": True}`` at reset) also
     ``trajectory`` (times, joint positions and references, spoon path, ball path).
@@ -123,10 +133,16 @@ class TalosThrowEnv(gym.Env):
     ``gym.make("throwing/TalosThrow-v0", physics=None, render_mode=None, record_trajectory=False,
     width=640, height=480)``. ``physics`` is a dict of
     :class:`~throwing_env.physics.PhysicsParams` overrides (or a ``PhysicsParams``) applied to
-    the id's base physics; ``throwing/TalosThrowRealityGap-v0`` starts from ``REALITY_GAP``.
+    the id's base physics; ``throwing/TalosThrowRealityGap-v0`` starts from ``REALITY_GAP``
+    (softer servos, in-loop latency, another ball and spoon, seeded execution noise, release
+    variability and landing-measurement noise, a compliant stance; see docs/environment.md).
 
     ## Version history
     - v0: initial release.
+    - v1: total joint torques clamped to the URDF limits (gravity compensation in the
+      actuators), SRDF rotor armature, per-joint servo gains, validity from the executed
+      motion (``velocity_limit``, ``torque_limit``), a reality gap with in-loop latency,
+      release variability, landing noise and a compliant stance.
     """
 
     metadata = {"render_modes": ["rgb_array", "human"], "render_fps": 30}
