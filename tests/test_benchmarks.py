@@ -103,3 +103,34 @@ def test_ray_backend_against_a_local_head(tmp_path, monkeypatch):
 
         ray.shutdown()
         subprocess.run([ray_cli, "stop", "--force"], capture_output=True, env=env)
+
+
+def test_bench_gap_writes_one_entry_per_component(tmp_path):
+    """``bench gap`` on a 3 x 3 grid. It runs without rotor armature (applied to both sides):
+    with the SRDF's armature no shipped GPR throw is valid (docs/environment.md)."""
+    from benchmarks.gap import components
+    from throwing_env.physics import NOMINAL, REALITY_GAP
+
+    out = tmp_path / "gap.json"
+    subprocess.run(
+        [
+            "talos-throw",
+            "bench",
+            "gap",
+            "--grid",
+            "3",
+            "--physics",
+            "rotor_armature_scale=0",
+            "--json",
+            str(out),
+        ],
+        check=True,
+        capture_output=True,
+    )
+    results = json.loads(out.read_text())
+    for name in [*components(NOMINAL, REALITY_GAP), "combined"]:
+        entry = results[name]
+        assert {"landing_shift_median_m", "landing_shift_p90_m", "hit_rate"} <= set(entry), name
+        assert entry["landing_shift_median_m"] > 0.001, name
+        assert 0.0 <= entry["hit_rate"] <= 1.0
+    assert 0.0 <= results["combined"]["gpr_real_hit_rate"] <= 1.0

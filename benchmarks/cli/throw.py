@@ -77,7 +77,9 @@ def _run(args: argparse.Namespace) -> int:
         "release_velocity_mps": info["release_velocity"].tolist(),
         "max_tracking_error_rad": info["max_tracking_error"],
         "velocity_limit_ratio": info["velocity_limit_ratio"],
+        "torque_limit_ratio": info["torque_limit_ratio"],
         "torque_saturation": info["torque_saturation"],
+        "torque_saturation_time_s": info["torque_saturation_time"],
         "action_clipped": info["action_clipped"],
     }
     # JSON has no inf: quantities a throw did not produce become null.
