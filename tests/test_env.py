@@ -140,7 +140,7 @@ def test_bad_actions(default_throw):
         env.step(default_throw[:-1])
     # Out of bounds: clipped and flagged, and it still throws.
     far = np.array(default_throw, copy=True)
-    far[75] = 0.1  # tau below its 0.55 s bound
+    far[75] = 0.1  # tau below its 0.4 s bound
     info = env.step(far)[4]
     assert info["action_clipped"]
     assert env.step(default_throw)[4]["action_clipped"] is False
@@ -152,7 +152,7 @@ def test_invalid_throw_gets_penalty_and_next_reset_works(default_throw):
     low, high = action_bounds()
     wild = np.array(default_throw, copy=True)
     wild[50:75] = np.where(np.arange(25) % 2, high[50:75], low[50:75])  # jagged wrist rotation
-    wild[75] = 0.55
+    wild[75] = 0.6
     _, reward, terminated, _, info = env.step(wild)
     assert terminated and not info["valid"]
     assert reward == -INVALID_PENALTY

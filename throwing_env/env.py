@@ -47,25 +47,43 @@ TARGET_AREA = TargetArea()
 def default_throw() -> np.ndarray:
     """The default throw: a minimum-jerk swing from start to goal fitted with N = 25, tau = 0.8 s.
 
-    It lands about 1.6 m away at 0.5 m height on ``TalosThrow-v0``."""
+    It lands about 1.6 m away at 0.5 m height on ``TalosThrow-v0``; its weights reach 380
+    (x), 152 (z) and 1,194 (rot_y) in magnitude, well inside :func:`action_bounds`."""
     theta = DEFAULT_LAYOUT.fit(CDMP(), *minimum_jerk_demo(DEFAULT_LAYOUT, duration=1.0))
     theta[DEFAULT_LAYOUT.tau] = 0.8
     theta.setflags(write=False)
     return theta
 
 
+#: Largest displacement of the DMP's attractor that one weight alone may cause: 1 m in x and z
+#: (beyond the arm's reach; shoulder to hand is about 0.6 m) and pi rad about y (every
+#: orientation lies within pi of the goal).
+ATTRACTOR_REACH = {"w_x": 1.0, "w_z": 1.0, "w_rot_y": np.pi}
+#: Duration range (s): shorter swings break the joint velocity limits, longer ones barely throw.
+TAU_RANGE = (0.4, 2.0)
+
+
 @functools.cache
 def action_bounds() -> tuple[np.ndarray, np.ndarray]:
-    """Finite action bounds: the default throw's weights +- 40 (x, z) and +- 30 (rot_y), tau in
-    [0.55, 1.5] s.
+    """Finite action bounds from one physical rule, the same for every throw.
 
-    Wider weight ranges are mostly invalid throws (the wrist's 1.76 rad/s velocity limit); tau
-    alone already sweeps the landing distance across the whole target area."""
-    layout, centre = DEFAULT_LAYOUT, default_throw()
+    With the forcing ``f = x * w_i`` near basis ``i``'s centre ``c_i`` (the phase there),
+    weight ``w_i`` alone shifts the attractor of eq. A2/A4 by ``c_i w_i / (alpha_z beta_z)``
+    (m for x and z, rad about y: ``2 log`` of the orientation error is the rotation vector).
+    The bounds allow that shift up to :data:`ATTRACTOR_REACH`: ``|w_i| <= alpha_z beta_z
+    reach / c_i``, i.e. 576 to 4,256 for x and z and 1,810 to 13,371 for rot_y (late basis
+    functions act at a smaller phase, so they need larger weights for the same shift), centred
+    on zero; ``tau`` in :data:`TAU_RANGE`. Most of this box is invalid throws (joint limits, IK):
+    that is the space the paper's latent spaces are compared with."""
+    from throwing_env.cdmp import CDMPConfig
+
+    layout, config = DEFAULT_LAYOUT, CDMPConfig()
+    centres = np.exp(-config.alpha_x * np.arange(layout.n_basis) / (layout.n_basis - 1))
     half = np.empty(layout.size)
-    half[layout.w_x], half[layout.w_z], half[layout.w_rot_y] = 40.0, 40.0, 30.0
-    low, high = centre - half, centre + half
-    low[layout.tau], high[layout.tau] = 0.55, 1.5
+    for name, reach in ATTRACTOR_REACH.items():
+        half[layout.slices[name]] = config.alpha_z * config.beta_z * reach / centres
+    low, high = -half, half.copy()
+    low[layout.tau], high[layout.tau] = TAU_RANGE
     return low.astype(np.float32), high.astype(np.float32)
 
 
@@ -83,9 +101,11 @@ class TalosThrowEnv(gym.Env):
 
     ## Action space
     ``Box(low, high, (76,), float32)``: ``theta = [w_x (25), w_z (25), w_rot_y (25), tau]`` in
-    physical units (see :class:`~throwing_env.layout.PlanarThrowLayout` for the named slices):
-    the weights are bounded to the default throw's +- 40 (x, z) and +- 30 (rot_y), and
-    ``tau`` (s) to [0.55, 1.5]. Out-of-bound actions are clipped and flagged
+    physical units (see :class:`~throwing_env.layout.PlanarThrowLayout` for the named slices).
+    Bounds rule: no weight alone may move the DMP's attractor further than 1 m (x, z) or pi rad
+    (rot_y) at its basis function's centre ``c_i``, so ``|w_i| <= alpha_z beta_z reach / c_i``
+    (576 to 4,256 for x and z, 1,810 to 13,371 for rot_y, centred on zero), and ``tau`` (s)
+    is in [0.4, 2.0] (:func:`action_bounds`). Most of this box is invalid throws. Out-of-bound actions are clipped and flagged
     (``info["action_clipped"]``); NaN, inf or wrongly shaped actions raise ``ValueError``.
     Wrap with ``gymnasium.wrappers.RescaleAction(env, -1, 1)`` for Stable-Baselines3.
 
@@ -126,7 +146,10 @@ class TalosThrowEnv(gym.Env):
     the id's base physics; ``throwing/TalosThrowRealityGap-v0`` starts from ``REALITY_GAP``.
 
     ## Version history
-    - v0: initial release.
+    - v0: initial release (a narrow box: the default throw's weights +- 40 / +- 30, tau in
+      [0.55, 1.5] s).
+    - v1: the full CDMP action space: weight bounds from the attractor-displacement rule
+      above (|w_i| <= 576 / c_i for x and z, 1,810 / c_i for rot_y), tau in [0.4, 2.0] s.
     """
 
     metadata = {"render_modes": ["rgb_array", "human"], "render_fps": 30}
