@@ -1,17 +1,17 @@
 """The paper's four throw databases (section 3.3), their storage and how they are built.
 
-- ``D_AE``: 800 simulated throws of the throw family on ``TalosThrow-v0`` with their landing
-  points (eq. 8);
-- ``D_s`` ("simulated"): the GPR trained on ``D_AE`` evaluated at a 25 x 25 grid over the
-  target area (eq. 9-10);
+- ``D_AE``: 800 simulated throws of four demonstrated swing styles
+  (:mod:`latent_wrappers.generator`) on ``TalosThrow-v0`` with their landing points (eq. 8);
+- ``D_s`` ("simulated"): the GPR trained on ``D_AE`` (one GP per style, the style picked by
+  the target) evaluated at a 25 x 25 grid over the target area (eq. 9-10);
 - ``D_r`` ("real"): 25 throws spread over the area, executed on the reality-gap env that
   stands in for the real robot, with their measured landing points (eq. 11);
 - ``D_g`` ("generalised"): the GPR trained on ``D_r`` evaluated at the same 625 targets
   (eq. 12-13).
 
-Each is a :class:`ThrowDatabase` of ``(theta, q)`` pairs stored in the format of
-:mod:`latent_wrappers.storage`. Executed builds checkpoint after every batch of throws and
-resume from the checkpoint, redoing no finished throw.
+Each is a :class:`ThrowDatabase` of ``(theta, q)`` pairs (and each throw's style label)
+stored in the format of :mod:`latent_wrappers.storage`. Executed builds checkpoint after
+every batch of throws and resume from the checkpoint, redoing no finished throw.
 """
 
 from __future__ import annotations
@@ -27,7 +27,7 @@ from typing import Any
 import numpy as np
 
 from latent_wrappers import storage
-from latent_wrappers.generator import ThrowFamily
+from latent_wrappers.generator import STYLES, ThrowStyles
 from latent_wrappers.gpr import ThrowGPR
 from throwing_env.env import TARGET_AREA
 from throwing_env.physics import NOMINAL, REALITY_GAP, PhysicsParams
@@ -51,6 +51,8 @@ class ThrowDatabase:
     theta: np.ndarray
     q: np.ndarray
     metadata: dict[str, Any] = field(default_factory=dict)
+    style: np.ndarray | None = None
+    """Swing style of each throw (index into :data:`~latent_wrappers.generator.STYLES`), or None."""
 
     def __post_init__(self) -> None:
         self.theta, self.q = np.asarray(self.theta, dtype=float), np.asarray(self.q, dtype=float)
@@ -58,21 +60,29 @@ class ThrowDatabase:
             raise ValueError(
                 f"database {self.name}: theta {self.theta.shape} and q {self.q.shape} do not pair up"
             )
+        if self.style is not None:
+            self.style = np.asarray(self.style, dtype=int)
+            if self.style.shape != (len(self.theta),):
+                raise ValueError(f"database {self.name}: style {self.style.shape} does not pair up")
 
     def __len__(self) -> int:
         return len(self.theta)
 
     def save(self, path: str | os.PathLike) -> Path:
-        return storage.save(
-            path, "throw_database", {"theta": self.theta, "q": self.q}, {"name": self.name, **self.metadata}
-        )
+        arrays = {"theta": self.theta, "q": self.q}
+        if self.style is not None:
+            arrays["style"] = self.style.astype(float)
+        return storage.save(path, "throw_database", arrays, {"name": self.name, **self.metadata})
 
     @classmethod
     def load(cls, path: str | os.PathLike) -> ThrowDatabase:
         arrays, meta = storage.load(path, "throw_database")
-        if set(arrays) != {"theta", "q"}:
+        if not {"theta", "q"} <= set(arrays) <= {"theta", "q", "style"}:
             raise ValueError(f"{path} lacks theta or q arrays")
-        return cls(meta["name"], arrays["theta"], arrays["q"], meta)
+        style = arrays.get("style")
+        return cls(
+            meta["name"], arrays["theta"], arrays["q"], meta, None if style is None else style.astype(int)
+        )
 
 
 def load_database(name: str, directory: str | os.PathLike | None = None) -> ThrowDatabase:
@@ -104,8 +114,8 @@ class BuildConfig:
     """Throws executed between two checkpoints."""
     kernel: str = "rbf"
     """GPR kernel ("rbf" or "paper")."""
-    family: ThrowFamily = ThrowFamily()
-    """How D_AE's candidate throws are drawn."""
+    styles: ThrowStyles = ThrowStyles()
+    """How D_AE's candidate throws are drawn from the swing styles."""
 
 
 def _physics_meta(env_id: str, physics: PhysicsParams) -> dict[str, Any]:
@@ -114,7 +124,7 @@ def _physics_meta(env_id: str, physics: PhysicsParams) -> dict[str, Any]:
 
 def execute_resumable(
     path: Path,
-    candidates: Callable[[int, int], tuple[np.ndarray, np.ndarray]],
+    candidates: Callable[[int, int], tuple[np.ndarray, np.ndarray, np.ndarray]],
     accept: Callable[[dict], bool],
     n_wanted: int,
     physics: PhysicsParams,
@@ -126,17 +136,24 @@ def execute_resumable(
     """Execute candidates in batches until ``n_wanted`` are accepted, checkpointing to
     ``path`` (atomically) after each batch; an existing checkpoint of the same job resumes.
 
-    Returns the accepted parameters, their landing points and ``{"tried", "valid"}`` counts.
+    ``candidates(start, stop)`` returns parameters, targets and style labels. Returns the
+    accepted parameters, their landing points, their styles and ``{"tried", "valid"}`` counts.
     """
     from throwing_env.batch import throw_batch
 
     job = {"config": repr(config), "physics": physics.as_dict(), "n_wanted": n_wanted}
-    theta, q, tried, valid = np.empty((0, 76)), np.empty((0, 2)), 0, 0
+    theta, q, style, tried, valid = np.empty((0, 76)), np.empty((0, 2)), np.empty(0), 0, 0
     if path.exists():
         arrays, meta = storage.load(path, "checkpoint")
-        if meta.get("job") != job:
+        if meta.get("job") != job or "style" not in arrays:
             raise ValueError(f"checkpoint {path} belongs to another build; delete it to start over")
-        theta, q, tried, valid = arrays["theta"], arrays["q"], meta["tried"], meta["valid"]
+        theta, q, style, tried, valid = (
+            arrays["theta"],
+            arrays["q"],
+            arrays["style"],
+            meta["tried"],
+            meta["valid"],
+        )
         if progress is not None:
             progress(len(theta))
     limit = max_candidates or 20 * n_wanted
@@ -144,7 +161,7 @@ def execute_resumable(
         if tried >= limit:
             raise RuntimeError(f"only {len(theta)} of {n_wanted} throws accepted after {tried} candidates")
         stop = tried + config.batch
-        cand_theta, cand_target = candidates(tried, stop)
+        cand_theta, cand_target, cand_style = candidates(tried, stop)
         infos = throw_batch(
             cand_theta, cand_target, physics=physics, workers=workers, seed=config.seed, first_index=tried
         )
@@ -153,13 +170,17 @@ def execute_resumable(
         ok = ok[: n_wanted - len(theta)]
         theta = np.vstack([theta, cand_theta[ok]])
         q = np.vstack([q, np.array([infos[i]["landing"] for i in ok]).reshape(-1, 2)])
+        style = np.concatenate([style, np.asarray(cand_style, dtype=float)[ok]])
         tried = stop
         storage.save(
-            path, "checkpoint", {"theta": theta, "q": q}, {"job": job, "tried": tried, "valid": valid}
+            path,
+            "checkpoint",
+            {"theta": theta, "q": q, "style": style},
+            {"job": job, "tried": tried, "valid": valid},
         )
         if progress is not None:
             progress(len(ok))
-    return theta, q, {"tried": tried, "valid": valid}
+    return theta, q, style.astype(int), {"tried": tried, "valid": valid}
 
 
 def grid_targets(n: int) -> np.ndarray:
@@ -174,14 +195,14 @@ def grid_targets(n: int) -> np.ndarray:
 
 
 def build_ae(out: Path, config: BuildConfig, workers: int | None = None, progress=None) -> ThrowDatabase:
-    family = config.family
+    styles = config.styles
 
     def in_area(info: dict) -> bool:
         return TARGET_AREA.distance[0] <= info["landing"][0] <= TARGET_AREA.distance[1]
 
-    theta, q, counts = execute_resumable(
+    theta, q, style, counts = execute_resumable(
         out / "D_AE.partial.npz",
-        lambda a, b: family.candidates(config.seed, a, b),
+        lambda a, b: styles.candidates(config.seed, a, b),
         in_area,
         config.n_ae,
         NOMINAL,
@@ -192,18 +213,22 @@ def build_ae(out: Path, config: BuildConfig, workers: int | None = None, progres
     meta = {
         **_physics_meta("throwing/TalosThrow-v0", NOMINAL),
         "seed": config.seed,
-        "family": dataclasses.asdict(family),
+        "styles": dataclasses.asdict(styles),
+        "style_names": [s.name for s in STYLES],
+        "style_counts": np.bincount(style, minlength=len(STYLES)).tolist(),
         "candidates_tried": counts["tried"],
         "candidates_valid": counts["valid"],
         "yield_in_area": config.n_ae / counts["tried"],
         "q_is": "landing point (distance, height) in m",
     }
-    return ThrowDatabase("D_AE", theta, q, meta)
+    return ThrowDatabase("D_AE", theta, q, meta, style)
 
 
 def generalise(source: ThrowDatabase, name: str, config: BuildConfig) -> tuple[ThrowGPR, ThrowDatabase]:
     """Train the GPR on ``source`` and evaluate it at the grid targets (D_s, D_g)."""
-    gpr = ThrowGPR(kernel=config.kernel, seed=config.seed).fit(source.q, source.theta, source=source.name)
+    gpr = ThrowGPR(kernel=config.kernel, seed=config.seed).fit(
+        source.q, source.theta, source=source.name, style=source.style
+    )
     targets = grid_targets(config.grid)
     meta = {
         "generalised_from": source.name,
@@ -211,7 +236,8 @@ def generalise(source: ThrowDatabase, name: str, config: BuildConfig) -> tuple[T
         "grid": config.grid,
         "q_is": "target (distance, height) in m; throws are GPR predictions, not executed",
     }
-    return gpr, ThrowDatabase(name, gpr.predict(targets), targets, meta)
+    style = gpr.predict_style(targets) if source.style is not None else None
+    return gpr, ThrowDatabase(name, gpr.predict(targets), targets, meta, style)
 
 
 def build_real(
@@ -231,9 +257,9 @@ def build_real(
             rng = np.random.default_rng([config.seed, 7, i])
             targets.append(base[i % len(base)] + rng.uniform(-0.3, 0.3, 2) * cell)
         targets = np.array(targets)
-        return gpr_ae.predict(targets), targets
+        return gpr_ae.predict(targets), targets, gpr_ae.predict_style(targets)
 
-    theta, q, counts = execute_resumable(
+    theta, q, style, counts = execute_resumable(
         out / "D_r.partial.npz",
         candidates,
         lambda info: True,
@@ -250,7 +276,7 @@ def build_real(
         "candidates_valid": counts["valid"],
         "q_is": "measured landing point (distance, height) in m",
     }
-    return ThrowDatabase("D_r", theta, q, meta)
+    return ThrowDatabase("D_r", theta, q, meta, style)
 
 
 def build_all(

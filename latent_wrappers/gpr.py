@@ -7,6 +7,12 @@ kernel whose hyperparameters maximise the marginal likelihood.
 Kernels: ``"rbf"`` (default) is ``C * RBF(l_d, l_h) + White``, an anisotropic squared
 exponential plus white noise; ``"paper"`` is eq. A12, ``sigma_f^2 sum_i exp(-(q_i -
 q_i')^2 / (2 l_i^2))`` (a sum of one-dimensional squared exponentials) plus white noise.
+
+Styles: a database made of several swing styles (``style`` labels) gets one GP per style,
+because averaging two styles that land at the same target makes a throw that is neither. For
+a target, the style is the one with the most training landings around it (the largest sum of
+``exp(-|q - q_i|^2 / (2 STYLE_BANDWIDTH^2))`` over the style's training targets): the style the
+thrower has practised for that target region. Its GP alone predicts the throw.
 """
 
 from __future__ import annotations
@@ -21,6 +27,8 @@ from sklearn.gaussian_process.kernels import RBF, ConstantKernel, Hyperparameter
 from latent_wrappers import storage
 
 KERNELS = ("rbf", "paper")
+#: Bandwidth (m) of the landing density that picks a style for a target.
+STYLE_BANDWIDTH = 0.08
 
 
 class AdditiveRBF(Kernel):
@@ -76,84 +84,164 @@ class ThrowGPR:
         make_kernel(kernel)  # validates the name
         self.kernel_name, self.n_restarts, self.seed = kernel, n_restarts, seed
         self.max_fit_points = max_fit_points
-        self._gp: GaussianProcessRegressor | None = None
+        self._gps: dict[int, GaussianProcessRegressor] = {}
+        self._style_q: dict[int, np.ndarray] = {}
         self.source = ""
 
-    def fit(self, q: np.ndarray, theta: np.ndarray, source: str = "") -> ThrowGPR:
-        """Fit to targets ``q`` ``(n, 2)`` and parameters ``theta`` ``(n, d)``.
+    def fit(self, q: np.ndarray, theta: np.ndarray, source: str = "", style=None) -> ThrowGPR:
+        """Fit to targets ``q`` ``(n, 2)`` and parameters ``theta`` ``(n, d)``; with ``style``
+        (``(n,)`` integer labels) one GP per style (a style with fewer than 3 throws is left out;
+        if no style has 3, one GP over all).
 
-        Hyperparameters maximise the marginal likelihood of at most ``max_fit_points`` of the
-        throws (a seeded random subset: the likelihood's gradient costs ``n^2 d`` memory and
-        time); the GP is then conditioned on all of them with those hyperparameters.
+        Hyperparameters maximise the marginal likelihood of at most ``max_fit_points`` of a
+        style's throws (a seeded random subset: the likelihood's gradient costs ``n^2 d``
+        memory and time); the GP is then conditioned on all of them with those hyperparameters.
         """
         q, theta = _check_xy(q, theta)
+        style = np.zeros(len(q), dtype=int) if style is None else np.asarray(style, dtype=int)
+        if style.shape != (len(q),):
+            raise ValueError(f"style must have shape ({len(q)},), got {style.shape}")
+        if np.max(np.bincount(style - style.min())) < 3:
+            style = np.zeros(len(q), dtype=int)  # too few throws per style: one GP over all
         self._q_mean, self._q_std = q.mean(axis=0), q.std(axis=0) + 1e-12
         x = (q - self._q_mean) / self._q_std
-        subset = np.arange(len(x))
-        if len(x) > self.max_fit_points:
-            subset = np.sort(
-                np.random.default_rng(self.seed).choice(len(x), self.max_fit_points, replace=False)
+        self._gps, self._style_q = {}, {}
+        for k in np.unique(style):
+            rows = np.flatnonzero(style == k)
+            if len(rows) < 3:
+                continue
+            subset = rows
+            if len(rows) > self.max_fit_points:
+                pick = np.random.default_rng([self.seed, int(k)]).choice(
+                    len(rows), self.max_fit_points, replace=False
+                )
+                subset = rows[np.sort(pick)]
+            tuned = GaussianProcessRegressor(
+                make_kernel(self.kernel_name),
+                normalize_y=True,
+                n_restarts_optimizer=self.n_restarts,
+                random_state=self.seed,
+            ).fit(x[subset], theta[subset])
+            self._gps[int(k)] = GaussianProcessRegressor(tuned.kernel_, normalize_y=True, optimizer=None).fit(
+                x[rows], theta[rows]
             )
-        tuned = GaussianProcessRegressor(
-            make_kernel(self.kernel_name),
-            normalize_y=True,
-            n_restarts_optimizer=self.n_restarts,
-            random_state=self.seed,
-        ).fit(x[subset], theta[subset])
-        self._gp = GaussianProcessRegressor(tuned.kernel_, normalize_y=True, optimizer=None).fit(x, theta)
+            self._style_q[int(k)] = q[rows]
         self.source = source
         return self
 
     @property
     def fitted(self) -> bool:
-        return self._gp is not None
+        return bool(self._gps)
 
-    def _require(self) -> GaussianProcessRegressor:
-        if self._gp is None:
+    @property
+    def styles(self) -> list[int]:
+        """Style labels with a GP (``[0]`` for a GPR fitted without styles)."""
+        return sorted(self._gps)
+
+    def _require(self) -> dict[int, GaussianProcessRegressor]:
+        if not self._gps:
             raise ValueError("this ThrowGPR is not fitted: call fit() or ThrowGPR.load()")
-        return self._gp
+        return self._gps
 
-    def predict(self, q: np.ndarray, return_std: bool = False):
-        """Mean parameters ``(B, 76)`` (or ``(76,)`` for one target); with ``return_std`` also
-        the predictive standard deviation of each parameter, same shape."""
-        gp = self._require()
+    def _targets(self, q: np.ndarray) -> tuple[np.ndarray, bool]:
         q = np.asarray(q, dtype=float)
-        single = q.ndim == 1
         q2 = np.atleast_2d(q)
         if q2.shape[1] != 2 or not np.all(np.isfinite(q2)):
             raise ValueError(f"targets must be finite (distance, height) pairs, got shape {q.shape}")
+        return q2, q.ndim == 1
+
+    def predict_style(self, q: np.ndarray) -> np.ndarray:
+        """The style chosen for each target (see the module docstring), ``(B,)`` or a scalar."""
+        gps = self._require()
+        q2, single = self._targets(q)
+        keys = sorted(gps)
+        density = np.stack(
+            [
+                np.exp(
+                    -0.5
+                    * np.sum((q2[:, None, :] - self._style_q[k][None]) ** 2, axis=-1)
+                    / STYLE_BANDWIDTH**2
+                ).sum(axis=1)
+                for k in keys
+            ],
+            axis=1,
+        )
+        chosen = np.asarray(keys)[np.argmax(density, axis=1)]
+        return chosen[0] if single else chosen
+
+    def predict(self, q: np.ndarray, return_std: bool = False):
+        """Mean parameters ``(B, 76)`` (or ``(76,)`` for one target) of the chosen style's GP;
+        with ``return_std`` also the predictive standard deviation of each parameter."""
+        gps = self._require()
+        q2, single = self._targets(q)
         x = (q2 - self._q_mean) / self._q_std
+        chosen = np.atleast_1d(self.predict_style(q2))
+        mean = std = None
+        for k in np.unique(chosen):
+            rows = chosen == k
+            if return_std:
+                m, sd = gps[int(k)].predict(x[rows], return_std=True)
+            else:
+                m, sd = gps[int(k)].predict(x[rows]), None
+            if mean is None:
+                mean = np.empty((len(x), m.shape[1]))
+                std = np.empty_like(mean) if return_std else None
+            mean[rows] = m
+            if return_std:
+                std[rows] = sd.reshape(m.shape)
         if return_std:
-            mean, std = gp.predict(x, return_std=True)
             return (mean[0], std[0]) if single else (mean, std)
-        mean = gp.predict(x)
         return mean[0] if single else mean
 
     @property
     def kernel(self) -> Kernel:
-        return self._require().kernel_
+        """The kernel of the first style's GP."""
+        gps = self._require()
+        return gps[min(gps)].kernel_
 
     # --------------------------------------------------------------- storage
     def save(self, path: str | os.PathLike) -> Path:
-        gp = self._require()
+        gps = self._require()
+        keys = sorted(gps)
+        q_train, theta_train, style_train = [], [], []
+        for k in keys:
+            gp = gps[k]
+            q_train.append(gp.X_train_ * self._q_std + self._q_mean)
+            theta_train.append(gp.y_train_ * gp._y_train_std + gp._y_train_mean)
+            style_train.append(np.full(len(gp.X_train_), k))
         arrays = {
-            "q_train": gp.X_train_ * self._q_std + self._q_mean,
-            "theta_train": gp.y_train_ * gp._y_train_std + gp._y_train_mean,
-            "kernel_theta": gp.kernel_.theta,
+            "q_train": np.vstack(q_train),
+            "theta_train": np.vstack(theta_train),
+            "style_train": np.concatenate(style_train).astype(float),
+            "kernel_theta": np.stack([gps[k].kernel_.theta for k in keys]),
+            "q_scale": np.stack([self._q_mean, self._q_std]),
         }
-        meta = {"kernel": self.kernel_name, "source": self.source, "kernel_repr": repr(gp.kernel_)}
+        meta = {
+            "kernel": self.kernel_name,
+            "source": self.source,
+            "styles": keys,
+            "kernel_repr": [repr(gps[k].kernel_) for k in keys],
+        }
         return storage.save(path, "gpr", arrays, meta)
 
     @classmethod
     def load(cls, path: str | os.PathLike) -> ThrowGPR:
         arrays, meta = storage.load(path, "gpr")
         model = cls(kernel=meta["kernel"])
-        kernel = make_kernel(meta["kernel"]).clone_with_theta(arrays["kernel_theta"])
         q, theta = arrays["q_train"], arrays["theta_train"]
-        model._q_mean, model._q_std = q.mean(axis=0), q.std(axis=0) + 1e-12
-        model._gp = GaussianProcessRegressor(kernel, normalize_y=True, optimizer=None).fit(
-            (q - model._q_mean) / model._q_std, theta
-        )
+        style = arrays.get("style_train", np.zeros(len(q))).astype(int)
+        kernel_theta = np.atleast_2d(arrays["kernel_theta"])
+        if "q_scale" in arrays:
+            model._q_mean, model._q_std = arrays["q_scale"]
+        else:
+            model._q_mean, model._q_std = q.mean(axis=0), q.std(axis=0) + 1e-12
+        for i, k in enumerate(sorted(np.unique(style))):
+            rows = style == k
+            kernel = make_kernel(meta["kernel"]).clone_with_theta(kernel_theta[i])
+            model._gps[int(k)] = GaussianProcessRegressor(kernel, normalize_y=True, optimizer=None).fit(
+                (q[rows] - model._q_mean) / model._q_std, theta[rows]
+            )
+            model._style_q[int(k)] = q[rows]
         model.source = meta.get("source", "")
         return model
 

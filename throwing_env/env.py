@@ -105,8 +105,9 @@ class TalosThrowEnv(gym.Env):
     Bounds rule: no weight alone may move the DMP's attractor further than 1 m (x, z) or pi rad
     (rot_y) at its basis function's centre ``c_i``, so ``|w_i| <= alpha_z beta_z reach / c_i``
     (576 to 4,256 for x and z, 1,810 to 13,371 for rot_y, centred on zero), and ``tau`` (s)
-    is in [0.4, 2.0] (:func:`action_bounds`). Most of this box is invalid throws. Out-of-bound actions are clipped and flagged
-    (``info["action_clipped"]``); NaN, inf or wrongly shaped actions raise ``ValueError``.
+    is in [0.4, 2.0] (:func:`action_bounds`). Most of this box is invalid throws.
+    Out-of-bound actions are clipped and flagged (``info["action_clipped"]``); NaN, inf or
+    wrongly shaped actions raise ``ValueError``.
     Wrap with ``gymnasium.wrappers.RescaleAction(env, -1, 1)`` for Stable-Baselines3.
 
     ## Observation space
