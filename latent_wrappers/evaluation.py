@@ -1,4 +1,5 @@
-"""Landing errors of GPR throws (paper eq. 17), and the Figure-4-style picture of the databases."""
+"""Landing errors of GPR throws (paper eq. 17), D_AE's principal components, and the
+Figure-4-style picture of the databases."""
 
 from __future__ import annotations
 
@@ -53,8 +54,72 @@ def evaluate(
         infos = throw_batch(gpr.predict(targets), targets, physics=physics, workers=workers, seed=seed)
         errors = np.array([info["error"] if info["valid"] else np.inf for info in infos])
         out[key] = error_stats(errors)
+    # D_s itself: every generalised throw executed at its grid target on the nominal env.
+    d_s = load_database("D_s", directory)
+    infos = throw_batch(d_s.theta, d_s.q, physics=NOMINAL, workers=workers, seed=seed)
+    out["D_s_on_nominal"] = error_stats(np.array([i["error"] if i["valid"] else np.inf for i in infos]))
+    if d_s.style is not None:
+        out["D_s_on_nominal"]["style_counts"] = np.bincount(d_s.style).tolist()
     out["held_out_targets"] = {"n": n_targets, "seed": seed}
+    out["D_AE_pca"] = explained_variance(load_database("D_AE", directory).theta)
     return out
+
+
+#: The paper's latent dimension.
+PAPER_LATENT = 4
+
+
+def explained_variance(theta: np.ndarray) -> dict:
+    """PCA of standardised throw parameters (as :class:`~latent_wrappers.codecs.PCACodec`):
+    the cumulative explained-variance ratio and how many directions hold 95 % and 99 %."""
+    theta = np.asarray(theta, dtype=float)
+    x = (theta - theta.mean(axis=0)) / (theta.std(axis=0) + 1e-9)
+    singular = np.linalg.svd(x - x.mean(axis=0), compute_uv=False)
+    ratio = singular**2 / np.sum(singular**2)
+    cumulative = np.cumsum(ratio)
+    return {
+        "cumulative_ratio": cumulative.tolist(),
+        "directions_95": int(np.searchsorted(cumulative, 0.95) + 1),
+        "directions_99": int(np.searchsorted(cumulative, 0.99) + 1),
+        "ratio_at_paper_L": float(cumulative[PAPER_LATENT - 1]),
+        "paper_L": PAPER_LATENT,
+        "n_throws": int(len(theta)),
+    }
+
+
+def plot_explained_variance(path: str | os.PathLike, directory: str | os.PathLike | None = None) -> Path:
+    """D_AE's cumulative explained-variance curve with 95 %, 99 % and the paper's L = 4 marked."""
+    import io
+
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from throwing_env.io import write_bytes_atomic
+
+    pca = explained_variance(load_database("D_AE", directory).theta)
+    cumulative = np.array(pca["cumulative_ratio"])
+    n = min(30, len(cumulative))
+    fig, ax = plt.subplots(figsize=(6.5, 4))
+    ax.plot(np.arange(1, n + 1), cumulative[:n], "o-", ms=3, c="k", label=r"$\mathcal{D}^{AE}$ PCA")
+    for level, key, colour in ((0.95, "directions_95", "tab:orange"), (0.99, "directions_99", "tab:red")):
+        ax.axhline(level, ls=":", c=colour)
+        ax.axvline(pca[key], ls=":", c=colour, label=f"{level:.0%}: {pca[key]} directions")
+    ax.axvline(
+        PAPER_LATENT, ls="--", c="tab:blue", label=f"paper L = {PAPER_LATENT} ({pca['ratio_at_paper_L']:.1%})"
+    )
+    ax.set_xlabel("principal directions")
+    ax.set_ylabel("cumulative explained variance")
+    ax.set_title(f"D_AE ({pca['n_throws']} throws, standardised parameters)")
+    ax.legend(fontsize=8, loc="lower right")
+    fig.tight_layout()
+    buffer = io.BytesIO()
+    fig.savefig(buffer, format="png", dpi=130)
+    plt.close(fig)
+    path = Path(path)
+    write_bytes_atomic(path, buffer.getvalue())
+    return path
 
 
 def plot_databases(path: str | os.PathLike, directory: str | os.PathLike | None = None) -> Path:
@@ -102,4 +167,11 @@ def plot_databases(path: str | os.PathLike, directory: str | os.PathLike | None 
     return path
 
 
-__all__ = ["CASES", "evaluate", "held_out_targets", "plot_databases"]
+__all__ = [
+    "CASES",
+    "evaluate",
+    "explained_variance",
+    "held_out_targets",
+    "plot_databases",
+    "plot_explained_variance",
+]

@@ -183,6 +183,7 @@ class ThrowGPR:
                 m, sd = gps[int(k)].predict(x[rows], return_std=True)
             else:
                 m, sd = gps[int(k)].predict(x[rows]), None
+            m = m.reshape(int(rows.sum()), -1)  # one output column comes back 1-D
             if mean is None:
                 mean = np.empty((len(x), m.shape[1]))
                 std = np.empty_like(mean) if return_std else None

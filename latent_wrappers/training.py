@@ -1,4 +1,11 @@
-"""Training and evaluating codecs on the throw databases."""
+"""Training and evaluating codecs on the throw databases.
+
+Eq. 14-16 (:func:`~latent_wrappers.codecs.reconstruction_metrics`) compare the CDMP paths of
+a throw and of its reconstruction with the reconstruction's tau replaced, so they cannot see
+an error in tau, and a small path error can still move the landing a lot.
+:func:`decoded_throw_metrics` measures what a thrower sees: the tau error, and where the
+decoded throw lands compared with the original when both are executed on the nominal env.
+"""
 
 from __future__ import annotations
 
@@ -6,6 +13,7 @@ import numpy as np
 
 from latent_wrappers.codecs import AECodec, AETrainConfig, Codec, PCACodec, reconstruction_metrics
 from latent_wrappers.databases import ThrowDatabase, load_database
+from throwing_env.layout import DEFAULT_LAYOUT
 
 HOLDOUT = 0.1  # fraction of a database held out from training, for evaluation
 
@@ -38,11 +46,59 @@ def train_codec(
     return codec
 
 
-def evaluate_codec(codec: Codec) -> dict[str, dict[str, float]]:
-    """Metrics (eq. 14-16) on the codec's held-out throws and on all of D_AE."""
+def decoded_throw_metrics(
+    codec: Codec,
+    theta: np.ndarray,
+    targets: np.ndarray,
+    landings: np.ndarray | None = None,
+    workers: int | None = None,
+) -> dict[str, float | int | None]:
+    """Tau error and landing shift of ``decode(encode(theta))`` against ``theta``.
+
+    Both throws are executed on the nominal env at ``targets`` (the landing is measured at the
+    target's height); ``landings`` are the originals' known landing points (D_AE's ``q``),
+    which spares executing them. ``landing_shift_*_m`` are over the throws whose original and
+    decoded throw are both valid; ``decoded_valid_fraction`` is the fraction of decoded throws
+    that are valid among those whose original is.
+    """
+    from throwing_env.batch import throw_batch
+
+    layout = DEFAULT_LAYOUT
+    theta = layout.validate(np.atleast_2d(theta))
+    targets = np.asarray(targets, dtype=float).reshape(-1, 2)
+    recon = codec.decode(codec.encode(theta))
+    decoded = throw_batch(recon, targets, workers=workers)
+    if landings is None:
+        originals = throw_batch(theta, targets, workers=workers)
+        original_ok = np.array([i["valid"] for i in originals])
+        landings = np.array([i["landing"] for i in originals])
+    else:
+        landings = np.asarray(landings, dtype=float).reshape(-1, 2)
+        original_ok = np.all(np.isfinite(landings), axis=1)
+    decoded_ok = np.array([i["valid"] for i in decoded])
+    both = original_ok & decoded_ok
+    shift = np.linalg.norm(np.array([i["landing"] for i in decoded])[both] - landings[both], axis=1)
+    return {
+        "tau_error_s": float(np.mean(np.abs(recon[:, layout.tau] - theta[:, layout.tau]))),
+        "landing_shift_median_m": float(np.median(shift)) if len(shift) else None,
+        "landing_shift_p90_m": float(np.percentile(shift, 90)) if len(shift) else None,
+        "decoded_valid_fraction": float(decoded_ok[original_ok].mean()) if original_ok.any() else None,
+        "n_executed": int(len(theta)),
+    }
+
+
+def evaluate_codec(codec: Codec, execute: bool = True, workers: int | None = None) -> dict[str, dict]:
+    """Metrics (eq. 14-16, and with ``execute`` :func:`decoded_throw_metrics`) on the codec's
+    held-out throws and on all of D_AE."""
     out = {}
     if codec.source and codec.info.get("held_out"):
         db = load_database(codec.source)
-        out["held_out"] = reconstruction_metrics(codec, db.theta[np.asarray(codec.info["held_out"])])
-    out["D_AE"] = reconstruction_metrics(codec, load_database("D_AE").theta)
+        held = np.asarray(codec.info["held_out"])
+        out["held_out"] = reconstruction_metrics(codec, db.theta[held])
+        if execute:
+            out["held_out"].update(decoded_throw_metrics(codec, db.theta[held], db.q[held], workers=workers))
+    ae = load_database("D_AE")
+    out["D_AE"] = reconstruction_metrics(codec, ae.theta)
+    if execute:
+        out["D_AE"].update(decoded_throw_metrics(codec, ae.theta, ae.q, landings=ae.q, workers=workers))
     return out

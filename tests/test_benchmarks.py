@@ -43,7 +43,16 @@ KEYS = {
     "latent-vs-cdmp": {"iterations_latent", "iterations_cdmp", "anova_p"},
     "sim-vs-generalised": {"iterations_ae_s", "iterations_ae_g", "anova_p"},
     "agents-x-spaces": {"table"},
-    "ae-grid": {"MSE_pos_m", "MSE_phi_rad", "MSE_theta", "plateau"},
+    "ae-grid": {
+        "MSE_pos_m",
+        "MSE_phi_rad",
+        "MSE_theta",
+        "plateau",
+        "tau_error_s",
+        "landing_shift_median_m",
+        "landing_shift_p90_m",
+        "decoded_valid_fraction",
+    },
     "throughput": {"env", "database_build_s", "codec_training_s_per_network"},
 }
 

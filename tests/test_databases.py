@@ -158,3 +158,70 @@ def test_shipped_databases_load():
     assert load_gpr("gpr_real").predict(np.array([1.5, 0.5])).shape == (76,)
     with pytest.raises(ValueError, match="unknown database"):
         load_database("D_x")
+
+
+def test_via_point_demo_passes_its_via_points_and_rests_at_the_ends():
+    from latent_wrappers.generator import via_point_demo
+    from throwing_env.layout import DEFAULT_LAYOUT as layout
+
+    vias = np.array([[0.25, -0.25, 0.6, 1.5], [0.6, 0.1, 0.8, 2.4]])
+    t, x, z, r = via_point_demo(layout, vias, duration=1.0, dt=0.001)
+    for s, *pose in vias:
+        k = int(round(s * 1000))
+        np.testing.assert_allclose([x[k], z[k], r[k]], pose, atol=1e-9)
+    assert (x[0], z[0], r[0]) == pytest.approx((layout.start.x, layout.start.z, layout.start.rot_y))
+    assert (x[-1], z[-1], r[-1]) == pytest.approx((layout.goal.x, layout.goal.z, layout.goal.rot_y))
+    for v in (x, z, r):
+        assert abs(v[1] - v[0]) < 1e-5 and abs(v[-1] - v[-2]) < 1e-5  # at rest
+    with pytest.raises(ValueError, match="via-point times"):
+        via_point_demo(layout, np.array([[0.6, 0, 0.7, 2.0], [0.3, 0, 0.7, 2.0]]))
+
+
+def test_styles_are_distinct_and_deterministic():
+    from latent_wrappers.generator import STYLES, ThrowStyles
+
+    a = ThrowStyles().candidates(0, 0, 40)
+    b = ThrowStyles().candidates(0, 20, 40)
+    np.testing.assert_array_equal(a[0][20:], b[0])
+    assert set(a[2]) == set(range(len(STYLES)))
+    weights = a[0][:, :75]
+    means = np.array([weights[a[2] == k].mean(axis=0) for k in range(len(STYLES))])
+    nearest = np.argmin(np.linalg.norm(weights[:, None] - means[None], axis=-1), axis=1)
+    assert np.mean(nearest == a[2]) >= 0.8  # most throws are nearer their own style (85 % measured)
+
+
+def test_styled_gpr_does_not_average_styles(tmp_path):
+    rng = np.random.default_rng(5)
+    q = rng.uniform(TARGET_AREA.low, TARGET_AREA.high, (80, 2))
+    style = (q[:, 1] > 0.6).astype(int)  # the style follows the target height, with overlap below
+    style[:10] = 1 - style[:10]
+    theta = np.where(style[:, None] == 1, 100.0, -100.0) + smooth(q)[:, :1]
+    gpr = ThrowGPR().fit(q, theta, style=style)
+    test = np.array([[1.5, 0.3], [1.5, 0.9]])
+    np.testing.assert_array_equal(gpr.predict_style(test), [0, 1])
+    pred = gpr.predict(test)
+    assert abs(pred[0, 0] + 100) < 5 and abs(pred[1, 0] - 100) < 5  # one style's throw, not a blend
+    again = ThrowGPR.load(gpr.save(tmp_path / "styled.npz"))
+    np.testing.assert_array_equal(again.predict(test), pred)
+    assert again.styles == [0, 1]
+
+
+def test_shipped_generalised_throws_are_valid_and_accurate():
+    from throwing_env.batch import throw_batch
+
+    d_s = load_database("D_s")
+    pick = np.random.default_rng(0).choice(len(d_s), 24, replace=False)
+    infos = throw_batch(d_s.theta[pick], d_s.q[pick], workers=2)
+    errors = np.array([i["error"] if i["valid"] else np.inf for i in infos])
+    assert np.mean(np.isfinite(errors)) >= 0.9
+    assert np.median(errors) < 0.05
+    assert len(set(d_s.style)) >= 3  # several styles are chosen over the area
+
+
+def test_shipped_d_ae_holds_every_style_over_the_area():
+    from latent_wrappers.generator import STYLES
+
+    ae = load_database("D_AE")
+    assert ae.style is not None and np.all(np.bincount(ae.style, minlength=len(STYLES)) >= 100)
+    d, h = ae.q.T
+    assert d.min() < 1.1 and d.max() > 1.8 and h.min() < 0.3 and h.max() > 0.9

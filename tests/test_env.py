@@ -223,3 +223,32 @@ def test_rgb_array_render_shows_the_throw(default_throw):
     after = env.render()
     assert before.shape == after.shape == (120, 160, 3) and before.dtype == np.uint8
     assert np.abs(after.astype(int) - before.astype(int)).sum() > 0  # the arm moved, a path is drawn
+
+
+def test_action_bounds_follow_the_attractor_rule(default_throw):
+    from throwing_env.cdmp import CDMPConfig
+    from throwing_env.env import ATTRACTOR_REACH, TAU_RANGE
+    from throwing_env.layout import DEFAULT_LAYOUT as layout
+
+    space = gym.make(IDS[0]).action_space
+    low, high = space.low.astype(float), space.high.astype(float)
+    half = 0.5 * (high - low)
+    assert np.all(half[layout.w_x] >= 200) and np.all(half[layout.w_z] >= 200)
+    assert np.all(half[layout.w_rot_y] >= 150)
+    assert low[layout.tau] <= 0.4 + 1e-6 and high[layout.tau] >= 2.0 - 1e-6 and TAU_RANGE == (0.4, 2.0)
+    # The rule: weight i alone moves the attractor by c_i w_i / (alpha_z beta_z) <= reach.
+    c = CDMPConfig()
+    centres = np.exp(-c.alpha_x * np.arange(25) / 24)
+    for name, reach in ATTRACTOR_REACH.items():
+        shift = high[layout.slices[name]] * centres / (c.alpha_z * c.beta_z)
+        np.testing.assert_allclose(shift, reach, rtol=1e-6)
+    assert np.all((default_throw > low) & (default_throw < high))
+
+
+def test_every_database_throw_is_strictly_inside_the_bounds():
+    from latent_wrappers.databases import load_database
+
+    low, high = (b.astype(float) for b in action_bounds())
+    for name in ("D_AE", "D_s", "D_r", "D_g"):
+        theta = load_database(name).theta
+        assert np.all((theta > low) & (theta < high)), name

@@ -19,7 +19,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     train.add_argument("--seed", type=int, default=0)
     train.add_argument("--out", type=Path, help="output file (default codec_<kind>_<database>_L<L>.npz)")
     train.set_defaults(handler=_train)
-    ev = sub.add_parser("eval", help="MSE_pos, MSE_phi, MSE_theta of the shipped codecs (eq. 14-16)")
+    ev = sub.add_parser(
+        "eval",
+        help="eq. 14-16, tau error and landing shift of decoded throws, for the shipped codecs",
+    )
     ev.add_argument("--json", type=Path, metavar="PATH", help="also write the results as JSON")
     ev.add_argument("codecs", nargs="*", help="codec files to evaluate instead of the shipped ones")
     ev.set_defaults(handler=_eval)
@@ -36,8 +39,8 @@ def _train(args: argparse.Namespace) -> int:
             f"trained {codec.info['train_config']['n_networks']} networks, "
             f"{codec.info['seconds_per_network']:.1f} s each on {codec.info['n_training']} throws"
         )
-    print(json.dumps(evaluate_codec(codec), indent=2))
-    print(f"saved {out}")
+    print(json.dumps(evaluate_codec(codec, execute=False), indent=2))  # eq. 14-16 only: fast
+    print(f"saved {out}; `talos-throw codec eval {out}` adds the tau error and landing shift")
     return 0
 
 
@@ -52,7 +55,10 @@ def _eval(args: argparse.Namespace) -> int:
         name: data_dir() / file for name, (file, _, _) in SHIPPED_CODECS.items()
     }
     results = {}
-    print(f"{'codec':<10}{'data':<10}{'MSE_pos (mm)':>14}{'MSE_phi (deg)':>15}{'MSE_theta':>11}")
+    print(
+        f"{'codec':<10}{'data':<10}{'MSE_pos (mm)':>14}{'MSE_phi (deg)':>15}{'MSE_theta':>11}"
+        f"{'tau err (ms)':>14}{'shift med (m)':>15}{'shift p90 (m)':>15}{'valid':>7}"
+    )
     for name, path in files.items():
         codec = Codec.load(path)
         metrics = evaluate_codec(codec)
@@ -65,9 +71,14 @@ def _eval(args: argparse.Namespace) -> int:
         for label, m in metrics.items():
             print(
                 f"{name:<10}{label:<10}{1e3 * m['MSE_pos']:>14.3f}{np.degrees(m['MSE_phi']):>15.3f}"
-                f"{m['MSE_theta']:>11.3f}"
+                f"{m['MSE_theta']:>11.3f}{1e3 * m['tau_error_s']:>14.1f}{_num(m['landing_shift_median_m'])}"
+                f"{_num(m['landing_shift_p90_m'])}{_num(m['decoded_valid_fraction'], 7, 2)}"
             )
     if args.json:
         write_json_atomic(args.json, results)
         print(f"wrote {args.json}")
     return 0
+
+
+def _num(value, width: int = 15, digits: int = 3) -> str:
+    return f"{'-':>{width}}" if value is None else f"{value:>{width}.{digits}f}"

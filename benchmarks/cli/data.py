@@ -33,6 +33,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         default=Path("databases.png"),
         help="where to save the picture of the databases' targets (default databases.png)",
     )
+    report.add_argument(
+        "--pca-figure",
+        type=Path,
+        default=Path("d_ae_pca.png"),
+        help="where to save D_AE's explained-variance curve (default d_ae_pca.png)",
+    )
     report.add_argument("--targets", type=int, default=50, help="held-out targets (default 50)")
     report.add_argument("--workers", type=int, default=None)
     report.set_defaults(handler=_report)
@@ -65,19 +71,25 @@ def _build(args: argparse.Namespace) -> int:
 
 
 def _report(args: argparse.Namespace) -> int:
-    from latent_wrappers.evaluation import evaluate, plot_databases
+    from latent_wrappers.evaluation import evaluate, plot_databases, plot_explained_variance
     from throwing_env.io import write_json_atomic
 
     results = evaluate(args.dir, n_targets=args.targets, workers=args.workers)
     print(f"{'case':<15}{'median (m)':>12}{'p90 (m)':>10}{'hit rate':>10}{'invalid':>9}")
     for key, stats in results.items():
-        if key == "held_out_targets":
+        if key in ("held_out_targets", "D_AE_pca"):
             continue
         print(
             f"{key:<15}{stats['median_error_m']:>12.3f}{stats['p90_error_m']:>10.3f}"
             f"{stats['hit_rate']:>10.2f}{stats['n_invalid']:>9d}"
         )
+    pca = results["D_AE_pca"]
+    print(
+        f"D_AE PCA: {pca['directions_95']} directions hold 95 % of the variance, "
+        f"{pca['directions_99']} hold 99 %; L = {pca['paper_L']} holds {pca['ratio_at_paper_L']:.1%}"
+    )
     print(f"saved {plot_databases(args.figure, args.dir)}")
+    print(f"saved {plot_explained_variance(args.pca_figure, args.dir)}")
     if args.json:
         write_json_atomic(args.json, json.loads(json.dumps(results).replace("Infinity", "null")))
         print(f"wrote {args.json}")

@@ -2,7 +2,10 @@
 
 Cells: latent dimension L x training size x network m; each network is trained on a random
 subset (seed m) of D_AE without its K held-out throws, and scored on those K throws with
-``MSE_pos``, ``MSE_phi`` and ``MSE_theta`` (eq. 14-16, averaged over networks as eq. 18-20).
+``MSE_pos``, ``MSE_phi`` and ``MSE_theta`` (eq. 14-16, averaged over networks as eq. 18-20),
+and with what eq. 14-16 cannot see: the mean tau error, and the landing shift of the decoded
+throws executed on the nominal env against the original landing (median, p90, over the K
+held-out throws) with the fraction of decoded throws that stay valid (also network means).
 """
 
 from __future__ import annotations
@@ -18,6 +21,8 @@ from benchmarks.sweep import run_sweep
 
 NAME = "ae-grid"
 METRICS = ("MSE_pos", "MSE_phi", "MSE_theta")
+#: Metrics of the decoded throws (latent_wrappers.training.decoded_throw_metrics).
+THROW_METRICS = ("tau_error_s", "landing_shift_median_m", "landing_shift_p90_m", "decoded_valid_fraction")
 
 
 @dataclass(frozen=True)
@@ -55,8 +60,10 @@ def cells(config: Config) -> list[dict]:
 def run_cell(cell: dict) -> dict:
     from latent_wrappers.codecs import AECodec, AETrainConfig, reconstruction_metrics
     from latent_wrappers.databases import load_database
+    from latent_wrappers.training import decoded_throw_metrics
 
-    theta = load_database("D_AE").theta
+    db = load_database("D_AE")
+    theta = db.theta
     order = np.random.default_rng([cell["seed"], 40]).permutation(len(theta))
     held, pool = order[: cell["held_out"]], order[cell["held_out"] :]
     rng = np.random.default_rng([cell["seed"], cell["size"], cell["network"]])
@@ -67,21 +74,25 @@ def run_cell(cell: dict) -> dict:
         cell["latent"],
         AETrainConfig(n_networks=1, subset=1.0, seed=cell["network"], max_epochs=cell["max_epochs"]),
     )
-    return {**reconstruction_metrics(codec, theta[held]), "seconds": time.perf_counter() - start}
+    seconds = time.perf_counter() - start
+    thrown = decoded_throw_metrics(codec, theta[held], db.q[held], landings=db.q[held], workers=1)
+    thrown = {k: thrown[k] for k in THROW_METRICS}
+    return {**reconstruction_metrics(codec, theta[held]), **thrown, "seconds": seconds}
 
 
 def run(config: Config, out: Path, backend: str = "local", workers: int | None = None, progress=None) -> dict:
     start = time.perf_counter()
     cs = cells(config)
     results = run_sweep(NAME, cs, run_cell, out, backend, workers, progress)
-    grid = {m: np.zeros((len(config.latents), len(config.sizes))) for m in METRICS}
+    grid = {m: np.zeros((len(config.latents), len(config.sizes))) for m in METRICS + THROW_METRICS}
     rows = []
     for i, L in enumerate(config.latents):
         for j, n in enumerate(config.sizes):
             rs = [r for c, r in zip(cs, results, strict=True) if c["latent"] == L and c["size"] == n]
             row = {"latent": L, "size": n}
-            for m in METRICS:
-                grid[m][i, j] = np.mean([r[m] for r in rs])
+            for m in METRICS + THROW_METRICS:
+                values = [np.nan if r.get(m) is None else r[m] for r in rs]
+                grid[m][i, j] = np.nanmean(values) if np.any(np.isfinite(values)) else np.nan
                 row[m] = grid[m][i, j]
             rows.append(row)
     # Plateau: the smallest (L, size) whose MSE_pos is within 10 % of the best cell's.
@@ -100,6 +111,7 @@ def run(config: Config, out: Path, backend: str = "local", workers: int | None =
         "MSE_pos_m": grid["MSE_pos"].tolist(),
         "MSE_phi_rad": grid["MSE_phi"].tolist(),
         "MSE_theta": grid["MSE_theta"].tolist(),
+        **{m: grid[m].tolist() for m in THROW_METRICS},
         "plateau": {"latent": plateau[0], "size": plateau[1]} if plateau else None,
         "at_L4_300": _at(grid, config, 4, 300),
         "paper": {"latent": 4, "size": 300, "MSE_pos_m": 0.01, "MSE_phi_deg": 3.0},
@@ -121,6 +133,7 @@ def _at(grid, config: Config, L: int, n: int):
             "MSE_pos_m": grid["MSE_pos"][i, j],
             "MSE_phi_deg": float(np.degrees(grid["MSE_phi"][i, j])),
             "MSE_theta": grid["MSE_theta"][i, j],
+            **{m: grid[m][i, j] for m in THROW_METRICS},
         }
     return None
 
@@ -129,13 +142,15 @@ def _plot(path: Path, grid, config: Config) -> None:
     from benchmarks.plots import pyplot, save_figure
 
     plt = pyplot()
-    fig, axes = plt.subplots(1, 3, figsize=(14, 4))
+    fig, axes = plt.subplots(1, 5, figsize=(22, 4))
     scale = {
         "MSE_pos": (1e3, "MSE_pos (mm)"),
         "MSE_phi": (np.degrees(1.0), "MSE_phi (deg)"),
         "MSE_theta": (1.0, "MSE_theta"),
+        "tau_error_s": (1e3, "mean |tau error| (ms)"),
+        "landing_shift_median_m": (1e2, "median landing shift (cm)"),
     }
-    for ax, m in zip(axes, METRICS, strict=True):
+    for ax, m in zip(axes, scale, strict=True):
         factor, label = scale[m]
         for i, L in enumerate(config.latents):
             ax.plot(config.sizes, grid[m][i] * factor, "o-", ms=3, label=f"L = {L}")
