@@ -21,19 +21,22 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def valid_random_actions(n: int, seed: int) -> np.ndarray:
-    """Uniform random actions inside the bounds, kept when they are valid throws."""
-    from throwing_env.env import action_bounds
+    """Valid throws drawn from the demonstrated swing styles (D_AE's candidates). Uniform
+    random actions in the v1 box are almost never valid throws, so they cannot be used."""
+    from latent_wrappers.generator import ThrowStyles
     from throwing_env.physics import NOMINAL
     from throwing_env.throw import ThrowSimulator
 
-    low, high = action_bounds()
-    rng = np.random.default_rng(seed)
     sim = ThrowSimulator(NOMINAL)
-    kept = []
+    styles = ThrowStyles()
+    kept, i = [], 0
     while len(kept) < n:
-        theta = rng.uniform(low, high).astype(float)
-        if sim.execute(theta, np.array([1.5, 0.5])).valid:
-            kept.append(theta)
+        if i > 50 * n:
+            raise RuntimeError(f"only {len(kept)} valid throws in {i} swing-style candidates")
+        theta, target, _ = styles.candidates(seed, i, i + 1)
+        i += 1
+        if sim.execute(theta[0], target[0]).valid:
+            kept.append(theta[0])
     return np.array(kept)
 
 
