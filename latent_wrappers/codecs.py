@@ -197,23 +197,38 @@ class AECodec(Codec):
 
     @classmethod
     def fit(
-        cls, theta: np.ndarray, latent_dim: int, config: AETrainConfig = AETrainConfig(), source: str = ""
+        cls,
+        theta: np.ndarray,
+        latent_dim: int,
+        config: AETrainConfig = AETrainConfig(),
+        source: str = "",
+        processes: int = 1,
     ) -> AECodec:
-        import torch
-
+        """Train ``config.n_networks`` networks and keep the best; ``processes > 1`` trains them
+        in that many worker processes at once (same result: each network is seeded and trained
+        on one thread either way)."""
         theta = _check_training(theta, latent_dim)
         mean, std = theta.mean(axis=0), theta.std(axis=0) + 1e-9
         x_all = (theta - mean) / std
-        best = None
-        start = time.perf_counter()
+        jobs = []
         for m in range(config.n_networks):
             rng = np.random.default_rng([config.seed, m])
             idx = rng.permutation(len(x_all))[: max(2, int(round(config.subset * len(x_all))))]
             n_val = max(1, int(round(config.validation * len(idx))))
             val, train = idx[:n_val], idx[n_val:]
-            weights, val_loss, epochs = _train_network(
-                x_all[train], x_all[val], latent_dim, config, seed=config.seed * 1000 + m
-            )
+            jobs.append((x_all[train], x_all[val], latent_dim, config, config.seed * 1000 + m))
+        start = time.perf_counter()
+        if processes > 1 and len(jobs) > 1:
+            import multiprocessing
+            from concurrent.futures import ProcessPoolExecutor
+
+            ctx = multiprocessing.get_context("spawn")  # a fresh interpreter: no forked torch state
+            with ProcessPoolExecutor(min(processes, len(jobs)), mp_context=ctx) as pool:
+                results = list(pool.map(_train_job, jobs))
+        else:
+            results = [_train_job(job) for job in jobs]
+        best = None
+        for m, (weights, val_loss, epochs) in enumerate(results):
             if best is None or val_loss < best[1]:
                 best = (weights, val_loss, epochs, m)
         weights, val_loss, epochs, m = best
@@ -227,8 +242,12 @@ class AECodec(Codec):
             "n_training": len(theta),
         }
         codec._set_bounds(theta)
-        del torch
         return codec
+
+
+def _train_job(job: tuple) -> tuple[dict[str, np.ndarray], float, int]:
+    x_train, x_val, latent_dim, config, seed = job
+    return _train_network(x_train, x_val, latent_dim, config, seed=seed)
 
 
 def _train_network(
@@ -237,6 +256,9 @@ def _train_network(
     import torch
     from torch import nn
 
+    # One thread: the network is tiny, so more threads only spin (badly so on a busy machine),
+    # and one thread gives the same numbers on every machine.
+    torch.set_num_threads(1)
     torch.manual_seed(seed)
     gen = torch.Generator().manual_seed(seed)
     d = x_train.shape[1]

@@ -31,12 +31,15 @@ def train_codec(
     kind: str = "ae",
     seed: int = 0,
     config: AETrainConfig | None = None,
+    processes: int = 1,
 ) -> Codec:
     """Train an ``"ae"`` or ``"pca"`` codec on a database minus its held-out tenth."""
     db = load_database(database) if isinstance(database, str) else database
     train, held = holdout_split(len(db), seed)
     if kind == "ae":
-        codec = AECodec.fit(db.theta[train], latent, config or AETrainConfig(seed=seed), source=db.name)
+        codec = AECodec.fit(
+            db.theta[train], latent, config or AETrainConfig(seed=seed), source=db.name, processes=processes
+        )
     elif kind == "pca":
         codec = PCACodec.fit(db.theta[train], latent, source=db.name)
     else:

@@ -17,6 +17,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     train.add_argument("--latent", type=int, required=True, help="latent dimension L")
     train.add_argument("--kind", choices=["ae", "pca"], default="ae")
     train.add_argument("--seed", type=int, default=0)
+    train.add_argument(
+        "--processes", type=int, default=1, help="train the networks in this many processes at once"
+    )
     train.add_argument("--out", type=Path, help="output file (default codec_<kind>_<database>_L<L>.npz)")
     train.set_defaults(handler=_train)
     ev = sub.add_parser(
@@ -31,7 +34,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 def _train(args: argparse.Namespace) -> int:
     from latent_wrappers.training import evaluate_codec, train_codec
 
-    codec = train_codec(args.database, args.latent, args.kind, args.seed)
+    if args.processes < 1:
+        raise ValueError(f"--processes must be >= 1, got {args.processes}")
+    codec = train_codec(args.database, args.latent, args.kind, args.seed, processes=args.processes)
     out = args.out or Path(f"codec_{args.kind}_{args.database}_L{args.latent}.npz")
     codec.save(out)
     if "seconds_per_network" in codec.info:
