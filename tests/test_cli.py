@@ -54,3 +54,31 @@ def test_bench_cdmp_writes_keys(tmp_path):
     for key in ("per_trajectory_ms_batched", "per_trajectory_ms_loop", "batch_speedup"):
         assert result[key] > 0
     assert result["max_abs_difference_m"] < 1e-9
+
+
+@pytest.mark.slow
+def test_codec_eval_json_has_the_thrower_metrics(tmp_path):
+    from latent_wrappers.databases import data_dir
+
+    out = tmp_path / "codec.json"
+    assert main(["codec", "eval", str(data_dir() / "PCA_s.npz"), "--json", str(out)]) == 0
+    result = json.loads(out.read_text())["PCA_s"]
+    for part in (result, result["on_D_AE"]):
+        for key in ("tau_error_s", "landing_shift_median_m", "landing_shift_p90_m", "decoded_valid_fraction"):
+            assert part[key] is not None and part[key] >= 0
+        assert part["landing_shift_p90_m"] >= part["landing_shift_median_m"]
+        assert 0 <= part["decoded_valid_fraction"] <= 1
+    assert result["n_executed"] >= 40 and result["on_D_AE"]["n_executed"] == 800
+
+
+@pytest.mark.slow
+def test_data_report_json_on_the_shipped_files(tmp_path):
+    out = tmp_path / "report.json"
+    args = ["data", "report", "--json", str(out), "--targets", "5"]
+    args += ["--figure", str(tmp_path / "db.png"), "--pca-figure", str(tmp_path / "pca.png")]
+    assert main(args) == 0
+    result = json.loads(out.read_text())
+    assert result["D_s_on_nominal"]["n_throws"] == 625
+    pca = result["D_AE_pca"]
+    assert 1 <= pca["directions_95"] <= pca["directions_99"] <= 76
+    assert (tmp_path / "pca.png").stat().st_size > 1000

@@ -164,3 +164,20 @@ def test_wrappers_refuse_mismatched_codec():
         LatentActionWrapper(env, codec)
     with pytest.raises(ValueError, match="scale must be positive"):
         ResidualActionWrapper(env, load_gpr("gpr_ae"), scale=-1.0)
+
+
+def test_decoded_throw_metrics_see_tau_and_the_landing():
+    from latent_wrappers.training import decoded_throw_metrics
+
+    ae = load_database("D_AE")
+    theta, q = ae.theta[:8], ae.q[:8]
+    exact = PCACodec.fit(ae.theta, 60)  # nearly lossless
+    coarse = PCACodec.fit(ae.theta, 1)
+    good = decoded_throw_metrics(exact, theta, q, landings=q, workers=2)
+    bad = decoded_throw_metrics(coarse, theta, q, landings=q, workers=2)
+    assert good["tau_error_s"] < 1e-3 and good["landing_shift_median_m"] < 0.01
+    assert good["decoded_valid_fraction"] == 1.0 and good["n_executed"] == 8
+    assert bad["tau_error_s"] > good["tau_error_s"]
+    assert (
+        bad["decoded_valid_fraction"] < 1.0 or bad["landing_shift_median_m"] > good["landing_shift_median_m"]
+    )
