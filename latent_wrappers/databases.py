@@ -109,7 +109,7 @@ class BuildConfig:
     real_grid: int = 5
     """D_r holds real_grid x real_grid throws."""
     seed: int = 0
-    """Seeds the throw family and the reality gap's execution noise."""
+    """Seeds the swing-style candidates and the reality gap's execution noise."""
     batch: int = 64
     """Throws executed between two checkpoints."""
     kernel: str = "rbf"
