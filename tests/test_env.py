@@ -145,7 +145,7 @@ def test_bad_actions(default_throw):
         env.step(default_throw[:-1])
     # Out of bounds: clipped and flagged, and it still throws.
     far = np.array(default_throw, copy=True)
-    far[75] = 0.1  # tau below its 0.55 s bound
+    far[75] = 0.1  # tau below its 0.4 s bound
     info = env.step(far)[4]
     assert info["action_clipped"]
     assert env.step(default_throw)[4]["action_clipped"] is False
@@ -157,7 +157,7 @@ def test_invalid_throw_gets_penalty_and_next_reset_works(default_throw):
     low, high = action_bounds()
     wild = np.array(default_throw, copy=True)
     wild[50:75] = np.where(np.arange(25) % 2, high[50:75], low[50:75])  # jagged wrist rotation
-    wild[75] = 0.55
+    wild[75] = 0.6
     _, reward, terminated, _, info = env.step(wild)
     assert terminated and not info["valid"]
     assert reward == -INVALID_PENALTY
@@ -316,3 +316,30 @@ def test_reality_gap_noise_is_seeded(default_throw):
         out.append(env.step(_throw(default_throw, SLOW_TAU))[4]["landing"])
     np.testing.assert_array_equal(out[0], out[1])
     assert not np.array_equal(out[0], out[2])
+def test_action_bounds_follow_the_attractor_rule(default_throw):
+    from throwing_env.cdmp import CDMPConfig
+    from throwing_env.env import ATTRACTOR_REACH, TAU_RANGE
+    from throwing_env.layout import DEFAULT_LAYOUT as layout
+
+    space = gym.make(IDS[0]).action_space
+    low, high = space.low.astype(float), space.high.astype(float)
+    half = 0.5 * (high - low)
+    assert np.all(half[layout.w_x] >= 200) and np.all(half[layout.w_z] >= 200)
+    assert np.all(half[layout.w_rot_y] >= 150)
+    assert low[layout.tau] <= 0.4 + 1e-6 and high[layout.tau] >= 2.0 - 1e-6 and TAU_RANGE == (0.4, 2.0)
+    # The rule: weight i alone moves the attractor by c_i w_i / (alpha_z beta_z) <= reach.
+    c = CDMPConfig()
+    centres = np.exp(-c.alpha_x * np.arange(25) / 24)
+    for name, reach in ATTRACTOR_REACH.items():
+        shift = high[layout.slices[name]] * centres / (c.alpha_z * c.beta_z)
+        np.testing.assert_allclose(shift, reach, rtol=1e-6)
+    assert np.all((default_throw > low) & (default_throw < high))
+
+
+def test_every_database_throw_is_strictly_inside_the_bounds():
+    from latent_wrappers.databases import load_database
+
+    low, high = (b.astype(float) for b in action_bounds())
+    for name in ("D_AE", "D_s", "D_r", "D_g"):
+        theta = load_database(name).theta
+        assert np.all((theta > low) & (theta < high)), name

@@ -17,7 +17,7 @@ from scipy.interpolate import CubicSpline
 from throwing_env.cdmp import CDMP
 from throwing_env.kinematics import ArmIK
 from throwing_env.layout import DEFAULT_LAYOUT, PlanarThrowLayout
-from throwing_env.physics import PhysicsParams
+from throwing_env.physics import NOMINAL, PhysicsParams
 from throwing_env.robot import ARM_JOINTS, CUP_INNER, compile_model
 
 #: The trajectory keeps running this long after tau while the primitive settles on its goal (s).
@@ -32,6 +32,9 @@ RELEASE_DISTANCE = 0.06
 MAX_FLIGHT_TIME = 3.0
 FLIGHT_CHUNK = 150  # physics steps simulated at a time while waiting for the landing
 HIT_RADIUS = 0.09  # a hit is a landing error <= 0.09 m (paper, section 4.2)
+
+#: The joint friction the servo's feed-forward compensates: the nominal (URDF) damping.
+MODELLED_JOINT_DAMPING = NOMINAL.joint_damping
 
 # URDF velocity limits of the arm joints (rad/s); MuJoCo's URDF import drops them.
 VELOCITY_LIMITS = np.array([2.7, 3.66, 4.58, 4.58, 1.95, 1.76, 1.76])
@@ -161,8 +164,11 @@ class ThrowSimulator:
         return state
 
     def controls(self, q_ref: np.ndarray, qd_ref: np.ndarray) -> np.ndarray:
-        """Position-servo commands with velocity feed-forward for the designed damping ``kv``."""
-        ctrl = q_ref + (self.gains.kv / self.gains.kp) * qd_ref
+        """Position-servo commands with velocity feed-forward for the designed damping ``kv``
+        plus the joint's viscous friction as the controller models it (the URDF's nominal
+        ``joint_damping``): without it the servo fights 1 Nm s/rad of friction with tracking
+        error, which alone saturates the 3 Nm wrist. A gap's other damping is not compensated."""
+        ctrl = q_ref + ((self.gains.kv + MODELLED_JOINT_DAMPING) / self.gains.kp) * qd_ref
         return np.clip(ctrl, self.model.actuator_ctrlrange[:, 0], self.model.actuator_ctrlrange[:, 1])
 
     # ---------------------------------------------------------------- planning
