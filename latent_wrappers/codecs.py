@@ -110,7 +110,28 @@ class Codec:
         codec = cls._from_arrays(meta["latent_dim"], arrays)
         codec.source, codec.info = meta.get("training_database", ""), meta.get("info", {})
         codec.latent_low, codec.latent_high = arrays["latent_low"], arrays["latent_high"]
+        _check_loaded(codec, path, meta["layout"]["size"])
         return codec
+
+
+def _check_loaded(codec: Codec, path, size: int) -> None:
+    """Refuse, at load, a codec whose arrays disagree with its ``latent_dim`` or the layout."""
+    L = codec.latent_dim
+    problem = None
+    if codec.mean.shape != (size,) or codec.std.shape != (size,):
+        problem = f"mean/std have shapes {codec.mean.shape}/{codec.std.shape}, the layout has {size} values"
+    elif codec.latent_low.shape != (L,) or codec.latent_high.shape != (L,):
+        problem = f"latent bounds have shape {codec.latent_low.shape}, not ({L},)"
+    else:
+        try:
+            z, theta = codec._encode(np.zeros((1, size))), codec._decode(np.zeros((1, L)))
+        except (ValueError, KeyError) as error:
+            problem = f"its weights do not fit together ({error})"
+        else:
+            if z.shape != (1, L) or theta.shape != (1, size):
+                problem = f"its arrays map {size} values to {z.shape[1]} latent values, not {L}"
+    if problem is not None:
+        raise ValueError(f"{path}: codec with latent_dim = {L} refused: {problem}")
 
 
 class PCACodec(Codec):

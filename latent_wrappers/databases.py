@@ -72,6 +72,11 @@ class ThrowDatabase:
         arrays, meta = storage.load(path, "throw_database")
         if set(arrays) != {"theta", "q"}:
             raise ValueError(f"{path} lacks theta or q arrays")
+        size = meta["layout"]["size"]
+        if arrays["theta"].ndim != 2 or arrays["theta"].shape[1] != size:
+            raise ValueError(
+                f"{path}: theta has shape {arrays['theta'].shape}, but its layout has {size} values per throw"
+            )
         return cls(meta["name"], arrays["theta"], arrays["q"], meta)
 
 

@@ -10,7 +10,7 @@ from pathlib import Path
 import gymnasium as gym
 
 from latent_wrappers.codecs import AECodec, Codec, PCACodec
-from latent_wrappers.databases import data_dir, load_database, load_gpr
+from latent_wrappers.databases import GPRS, data_dir, load_database, load_gpr
 from latent_wrappers.gpr import ThrowGPR
 from latent_wrappers.wrappers import LatentActionWrapper, ResidualActionWrapper
 
@@ -60,8 +60,10 @@ def resolve_codec(codec: str | os.PathLike | Codec, latent: int | None = None) -
 def resolve_gpr(gpr: str | os.PathLike | ThrowGPR) -> ThrowGPR:
     if isinstance(gpr, ThrowGPR):
         return gpr
-    if str(gpr) in ("gpr_ae", "gpr_real"):
+    if str(gpr) in GPRS.values():
         return load_gpr(str(gpr))
+    if not Path(gpr).is_file():
+        raise ValueError(f"gpr {gpr!r} is neither a shipped GPR {sorted(GPRS.values())} nor a file")
     return ThrowGPR.load(gpr)
 
 

@@ -17,6 +17,7 @@ import io
 import json
 import os
 import zipfile
+import zlib
 from pathlib import Path
 from typing import Any
 
@@ -75,21 +76,31 @@ def save(
     return path
 
 
+def _damaged(path: Path, error: Exception) -> str:
+    return f"{path} is corrupted or truncated, or not a talos-throwing file ({type(error).__name__}: {error})"
+
+
 def load(
     path: str | os.PathLike, kind: str, layout: PlanarThrowLayout = DEFAULT_LAYOUT
 ) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
     """Read a file written by :func:`save` and check it; returns ``(arrays, metadata)``."""
     path = Path(path)
+    if path.is_dir():
+        raise ValueError(f"{path} is a directory, expected a {kind} file (.npz)")
     if not path.is_file():
         raise FileNotFoundError(f"{path} does not exist")
     try:
         with np.load(path, allow_pickle=False) as data:
             arrays = {name: data[name] for name in data.files if name != "metadata"}
             meta = json.loads(str(data["metadata"]))
-    except (zipfile.BadZipFile, EOFError, OSError, KeyError, ValueError) as error:
-        raise ValueError(
-            f"{path} is corrupted or truncated, or not a talos-throwing file ({error})"
-        ) from None
+        if not isinstance(meta, dict):
+            raise ValueError("its metadata is not a JSON object")
+    # Damage surfaces as whatever layer trips first (zip headers, zlib, npy header, JSON, an
+    # unsupported zip flag): every one of them means this file cannot be trusted.
+    except (zipfile.BadZipFile, zlib.error, EOFError, OSError, KeyError, ValueError) as error:
+        raise ValueError(_damaged(path, error)) from None
+    except Exception as error:  # noqa: BLE001  (e.g. NotImplementedError for a flipped method field)
+        raise ValueError(_damaged(path, error)) from None
     if meta.get("kind") != kind:
         raise ValueError(f"{path} holds a {meta.get('kind')!r}, expected a {kind!r}")
     if meta.get("format_version") != FORMAT_VERSION:

@@ -14,22 +14,49 @@ from latent_wrappers.codecs import Codec
 from latent_wrappers.gpr import ThrowGPR
 
 
-def _check(action, shape: tuple[int, ...], what: str) -> np.ndarray:
-    a = np.asarray(action, dtype=float)
-    if a.shape != shape:
-        raise ValueError(f"{what} action must have shape {shape}, got {a.shape}")
+def _check(action, space: spaces.Box, what: str) -> tuple[np.ndarray, bool]:
+    """The action as floats clipped into ``space``, and whether it was clipped (as the base env)."""
+    raw = np.asarray(action)
+    if raw.dtype.kind not in "iuf":
+        raise ValueError(f"{what} action must hold real numbers, got dtype {raw.dtype}")
+    a = raw.astype(float)
+    if a.shape != space.shape:
+        raise ValueError(f"{what} action must have shape {space.shape}, got {a.shape}")
     if not np.all(np.isfinite(a)):
         raise ValueError(f"{what} action contains NaN or inf values")
-    return a
+    clipped = np.clip(a, space.low.astype(float), space.high.astype(float))
+    return clipped, bool(np.any(clipped != a))
+
+
+def _check_throwing_env(env: gym.Env) -> None:
+    """The wrappers need the throwing env's 76-value Box action and (distance, height) target."""
+    act, obs = env.action_space, env.observation_space
+    if not (isinstance(act, spaces.Box) and act.shape == (76,)):
+        raise ValueError(f"the wrapped env must take the 76 throw parameters as a Box action, it has {act}")
+    if not (isinstance(obs, spaces.Box) and obs.shape == (2,)):
+        raise ValueError(
+            f"the wrapped env must observe the target (distance, height) as a Box of shape (2,), it has {obs}"
+        )
+
+
+def _flag(info: dict, clipped: bool) -> dict:
+    info["theta_clipped"] = info.get("action_clipped", False)  # the base env clipped theta
+    info["action_clipped"] = clipped or info["theta_clipped"]
+    return info
 
 
 class LatentActionWrapper(gym.ActionWrapper):
     """Action = a latent vector ``z`` in the codec's latent bounds, decoded to throw parameters.
 
-    ``info["theta"]`` carries the decoded parameters (before the env clips them to its bounds).
+    A latent action outside the latent box is clipped into it and flagged like the base env
+    does: ``info["latent_action_clipped"]``; ``info["theta_clipped"]`` is the base env's flag
+    for the decoded parameters, ``info["action_clipped"]`` is true if either was clipped.
+    ``info["latent"]`` is the (clipped) latent action, ``info["theta"]`` the decoded
+    parameters (before the env clips them to its bounds).
     """
 
     def __init__(self, env: gym.Env, codec: Codec) -> None:
+        _check_throwing_env(env)
         super().__init__(env)
         if codec.input_dim != env.action_space.shape[0]:
             raise ValueError(
@@ -41,14 +68,14 @@ class LatentActionWrapper(gym.ActionWrapper):
         )
 
     def action(self, action):
-        return self.codec.decode(_check(action, self.action_space.shape, "latent"))
+        return self.codec.decode(_check(action, self.action_space, "latent")[0])
 
     def step(self, action):
-        theta = self.action(action)
+        z, clipped = _check(action, self.action_space, "latent")
+        theta = self.codec.decode(z)
         obs, reward, terminated, truncated, info = self.env.step(theta)
-        info["theta"] = theta
-        info["latent"] = np.asarray(action, dtype=float).copy()
-        return obs, reward, terminated, truncated, info
+        info["theta"], info["latent"], info["latent_action_clipped"] = theta, z, clipped
+        return obs, reward, terminated, truncated, _flag(info, clipped)
 
 
 class ResidualActionWrapper(gym.ActionWrapper):
@@ -60,11 +87,14 @@ class ResidualActionWrapper(gym.ActionWrapper):
     or one per dimension) is in parameter units, or latent units with a codec. The default
     is a tenth of the env's action range per parameter, or a quarter of the codec's latent
     range per latent dimension. ``info["theta"]`` and ``info["gpr_theta"]`` are returned.
+    Actions outside ``[-1, 1]`` are clipped and flagged (``info["residual_action_clipped"]``;
+    ``info["action_clipped"]`` also includes the base env's flag ``info["theta_clipped"]``).
     """
 
     def __init__(
         self, env: gym.Env, gpr: ThrowGPR, codec: Codec | None = None, scale: float | np.ndarray | None = None
     ) -> None:
+        _check_throwing_env(env)
         super().__init__(env)
         self.gpr, self.codec = gpr, codec
         if codec is None:
@@ -98,7 +128,9 @@ class ResidualActionWrapper(gym.ActionWrapper):
         return self._base[0].copy()
 
     def action(self, action):
-        a = _check(action, self.action_space.shape, "residual")
+        return self._theta(_check(action, self.action_space, "residual")[0])
+
+    def _theta(self, a: np.ndarray) -> np.ndarray:
         theta, z0 = self._base if self._base is not None else (None, None)
         if theta is None:
             raise gym.error.ResetNeeded("call reset() before step()")
@@ -108,9 +140,10 @@ class ResidualActionWrapper(gym.ActionWrapper):
         return theta + (self.codec.decode(z0 + self.scale * a) - self.codec.decode(z0))
 
     def step(self, action):
-        theta = self.action(action)
+        a, clipped = _check(action, self.action_space, "residual")
+        theta = self._theta(a)
         gpr_theta = self.gpr_throw()
         obs, reward, terminated, truncated, info = self.env.step(theta)
-        info["theta"], info["gpr_theta"] = theta, gpr_theta
+        info["theta"], info["gpr_theta"], info["residual_action_clipped"] = theta, gpr_theta, clipped
         self._set_target(obs)  # a vector env's same-step autoreset may bring a new target
-        return obs, reward, terminated, truncated, info
+        return obs, reward, terminated, truncated, _flag(info, clipped)

@@ -185,6 +185,8 @@ class TalosThrowEnv(gym.Env):
                     f"target {target.tolist()} is outside the target area: distance "
                     f"{self.target_area.distance} m, height {self.target_area.height} m"
                 )
+            # Within the 1e-6 tolerance: clamp, so the observation lies in observation_space.
+            target = np.clip(target, self.observation_space.low, self.observation_space.high)
         else:
             target = self.np_random.uniform(self.target_area.low, self.target_area.high)
         self._record_next = bool(options.pop("record_trajectory", self.record_trajectory))
@@ -208,7 +210,12 @@ class TalosThrowEnv(gym.Env):
         return self._target.astype(np.float32), reward, True, False, info
 
     def _check_action(self, action) -> tuple[np.ndarray, bool]:
-        a = np.asarray(action, dtype=float)
+        raw = np.asarray(action)
+        if raw.dtype.kind == "c":
+            raise ValueError("action is complex; throw parameters must be real numbers")
+        if raw.dtype.kind not in "iuf":
+            raise ValueError(f"action must hold real numbers, got dtype {raw.dtype}")
+        a = raw.astype(float)
         if a.shape != self.action_space.shape:
             raise ValueError(f"action must have shape {self.action_space.shape}, got {a.shape}")
         if not np.all(np.isfinite(a)):

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import numbers
 from dataclasses import dataclass
 from typing import Any
 
@@ -41,14 +42,22 @@ class PhysicsParams:
     duration, and (times 0.1 rad) of a smooth offset on the joint references, seeded by ``reset``."""
 
     def __post_init__(self) -> None:
+        # Any real number (numpy scalars included) is stored as a float; bools are not numbers here.
+        for f in dataclasses.fields(self):
+            value = getattr(self, f.name)
+            if isinstance(value, bool) or not isinstance(value, numbers.Real):
+                raise ValueError(
+                    f"physics.{f.name} must be a real number, got {value!r} ({type(value).__name__})"
+                )
+            object.__setattr__(self, f.name, float(value))
         positive = ("timestep", "kp", "kv", "ball_mass", "ball_radius", "spoon_length", "spoon_stiffness")
         for name in positive:
             value = getattr(self, name)
-            if not (isinstance(value, int | float) and value > 0 and value < float("inf")):
+            if not (value > 0 and value < float("inf")):
                 raise ValueError(f"physics.{name} must be a positive finite number, got {value!r}")
         for name in ("joint_damping", "spoon_damping", "friction", "control_delay", "execution_noise"):
             value = getattr(self, name)
-            if not (isinstance(value, int | float) and 0 <= value < float("inf")):
+            if not (0 <= value < float("inf")):
                 raise ValueError(f"physics.{name} must be a finite number >= 0, got {value!r}")
         if self.timestep > 0.01:
             raise ValueError(f"physics.timestep must be <= 0.01 s for stable contacts, got {self.timestep}")

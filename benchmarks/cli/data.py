@@ -65,9 +65,15 @@ def _build(args: argparse.Namespace) -> int:
 
 
 def _report(args: argparse.Namespace) -> int:
+    from latent_wrappers.databases import DATABASES, GPRS, load_database, load_gpr
     from latent_wrappers.evaluation import evaluate, plot_databases
     from throwing_env.io import write_json_atomic
 
+    # Check every file first, so a damaged one stops the report before any table is printed.
+    for name in DATABASES:
+        load_database(name, args.dir)
+    for name in GPRS.values():
+        load_gpr(name, args.dir)
     results = evaluate(args.dir, n_targets=args.targets, workers=args.workers)
     print(f"{'case':<15}{'median (m)':>12}{'p90 (m)':>10}{'hit rate':>10}{'invalid':>9}")
     for key, stats in results.items():

@@ -1,0 +1,167 @@
+"""Rough edges found in use: damaged files, odd inputs, wrong envs (issue 14)."""
+
+import shutil
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import latent_wrappers  # noqa: F401
+import throwing_env  # noqa: F401
+from latent_wrappers import storage
+from latent_wrappers.codecs import Codec
+from latent_wrappers.databases import ThrowDatabase, data_dir, load_database
+from latent_wrappers.envs import resolve_codec, resolve_gpr
+from latent_wrappers.wrappers import LatentActionWrapper, ResidualActionWrapper
+from throwing_env.env import TARGET_AREA
+from throwing_env.physics import PhysicsParams
+
+ID = "throwing/TalosThrow-v0"
+
+
+# ------------------------------------------------------------------ damaged stored files
+def _damaged(tmp_path, offset: int, n: int = 8):
+    path = tmp_path / f"D_r-{offset}.npz"
+    raw = bytearray((data_dir() / "D_r.npz").read_bytes())
+    for i in range(offset, offset + n):
+        raw[i] ^= 0xFF
+    path.write_bytes(bytes(raw))
+    return path
+
+
+@pytest.mark.parametrize("offset", [60, 200])
+def test_flipped_bytes_early_in_a_compressed_array_name_the_file(tmp_path, offset):
+    path = _damaged(tmp_path, offset)
+    with pytest.raises(ValueError, match=path.name):
+        storage.load(path, "throw_database")
+
+
+def test_random_single_bit_flips_are_refused_or_harmless(tmp_path):
+    good = (data_dir() / "D_r.npz").read_bytes()
+    reference, _ = storage.load(data_dir() / "D_r.npz", "throw_database")
+    rng = np.random.default_rng(0)
+    refused = 0
+    for k in range(200):
+        raw = bytearray(good)
+        bit = int(rng.integers(len(raw) * 8))
+        raw[bit // 8] ^= 1 << (bit % 8)
+        path = tmp_path / f"flip{k}.npz"
+        path.write_bytes(bytes(raw))
+        try:
+            arrays, _ = storage.load(path, "throw_database")
+        except ValueError as error:
+            assert path.name in str(error)
+            refused += 1
+        else:  # a flip in a zip field numpy ignores (time stamp, ...) leaves the data intact
+            for name in reference:
+                np.testing.assert_array_equal(arrays[name], reference[name])
+        path.unlink()
+    assert refused > 150  # nearly every byte of the file is checked data
+
+
+def test_directory_passed_as_file_says_it_is_a_directory(tmp_path):
+    with pytest.raises(ValueError, match="is a directory"):
+        storage.load(tmp_path, "throw_database")
+
+
+def test_data_report_checks_files_before_printing(tmp_path, capsys):
+    from benchmarks.cli import main
+
+    for file in data_dir().iterdir():
+        shutil.copy(file, tmp_path / file.name)
+    raw = bytearray((tmp_path / "D_s.npz").read_bytes())
+    raw[200:208] = bytes(b ^ 0xFF for b in raw[200:208])
+    (tmp_path / "D_s.npz").write_bytes(bytes(raw))
+    assert main(["data", "report", str(tmp_path), "--targets", "3", "--figure", str(tmp_path / "f.png")]) == 2
+    captured = capsys.readouterr()
+    assert "D_s.npz" in captured.err
+    assert "median" not in captured.out  # no half-printed table
+
+
+def test_database_arrays_must_match_the_layout(tmp_path):
+    db = load_database("D_r")
+    path = ThrowDatabase("D_r", db.theta[:, :61], db.q, db.metadata).save(tmp_path / "D_r.npz")
+    with pytest.raises(ValueError, match="61"):
+        ThrowDatabase.load(path)
+
+
+def test_codec_latent_dim_must_match_its_arrays(tmp_path):
+    for name in ("AE_s", "PCA_s"):
+        arrays, meta = storage.load(data_dir() / f"{name}.npz", "codec")
+        meta = {k: v for k, v in meta.items() if k not in ("checksum", "layout")}
+        meta["latent_dim"] = 3
+        path = storage.save(tmp_path / f"{name}.npz", "codec", arrays, meta)
+        with pytest.raises(ValueError, match="latent_dim"):
+            Codec.load(path)
+
+
+# ------------------------------------------------------------------ physics and actions
+def test_physics_accepts_numpy_reals_and_refuses_bools():
+    params = PhysicsParams().replace({"ball_mass": np.float32(0.1), "spoon_stiffness": np.int64(9)})
+    assert params.ball_mass == pytest.approx(0.1) and type(params.ball_mass) is float
+    assert type(params.spoon_stiffness) is float
+    for bad in (True, np.bool_(True), "400", 1 + 2j):
+        with pytest.raises(ValueError, match="kp"):
+            PhysicsParams().replace({"kp": bad})
+    env = gym.make(ID, physics={"timestep": np.float64(0.002)})
+    assert env.unwrapped.physics.timestep == 0.002
+
+
+def test_complex_actions_are_refused(default_throw):
+    env = gym.make(ID)
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match="complex"):
+        env.step(np.asarray(default_throw) + 0j)
+    with pytest.raises(ValueError, match="real"):
+        env.step(np.array(["1.0"] * 76))
+
+
+def test_target_a_hair_outside_the_area_gives_an_observation_inside_the_space():
+    env = gym.make(ID)
+    for target in [(TARGET_AREA.distance[0] - 9e-7, 0.5), (1.5, TARGET_AREA.height[1] + 9e-7)]:
+        obs, _ = env.reset(options={"target": target})
+        assert env.observation_space.contains(obs)
+        assert np.all(env.unwrapped.target >= TARGET_AREA.low) and np.all(
+            env.unwrapped.target <= TARGET_AREA.high
+        )
+
+
+# ------------------------------------------------------------------ latent and residual wrappers
+def test_latent_actions_outside_the_box_are_clipped_and_flagged():
+    env = gym.make("throwing/TalosThrowLatent-v0")
+    env.reset(options={"target": (1.5, 0.5)})
+    inside = (env.action_space.low + env.action_space.high) / 2
+    assert env.step(inside)[4]["latent_action_clipped"] is False
+    env.reset(options={"target": (1.5, 0.5)})
+    far = np.full(env.action_space.shape, 1e6)
+    info = env.step(far)[4]
+    assert info["latent_action_clipped"] is True and info["action_clipped"] is True
+    np.testing.assert_allclose(info["latent"], env.action_space.high)
+    codec = env.get_wrapper_attr("codec")
+    np.testing.assert_allclose(info["theta"], codec.decode(env.action_space.high.astype(float)))
+
+
+def test_residual_actions_outside_the_box_are_clipped_and_flagged():
+    env = gym.make("throwing/TalosThrowResidual-v0")
+    env.reset(options={"target": (1.5, 0.5)})
+    info = env.step(np.full(env.action_space.shape, 5.0))[4]
+    assert info["action_clipped"] is True
+    expected = info["gpr_theta"] + env.get_wrapper_attr("scale") * 1.0
+    np.testing.assert_allclose(info["theta"], expected)
+
+
+def test_unknown_names_list_the_shipped_ones():
+    with pytest.raises(ValueError, match="gpr_ae"):
+        resolve_gpr("nope")
+    with pytest.raises(ValueError, match="AE_s"):
+        resolve_codec("nope")
+    with pytest.raises(ValueError, match="gpr_ae"):
+        gym.make("throwing/TalosThrowResidual-v0", gpr="nope")
+
+
+def test_wrapping_a_non_throwing_env_is_a_clear_error():
+    codec = resolve_codec("AE_s")
+    with pytest.raises(ValueError, match="76"):
+        LatentActionWrapper(gym.make("CartPole-v1"), codec)
+    with pytest.raises(ValueError, match="76"):
+        ResidualActionWrapper(gym.make("Pendulum-v1"), resolve_gpr("gpr_ae"))
