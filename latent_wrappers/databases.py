@@ -19,6 +19,7 @@ from __future__ import annotations
 import dataclasses
 import importlib.resources
 import os
+import warnings
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -266,24 +267,41 @@ def build_all(
     progress_factory=None,
 ) -> dict[str, ThrowDatabase]:
     """Build the four databases (and the two GPRs) into ``out``; ``only`` rebuilds one, using
-    the others already in ``out``. Finished files are kept; partial builds resume."""
+    the others already in ``out`` (and warns about files made from the old one).
+
+    Finished files of the same build (same ``config`` and physics, recorded in their metadata
+    as ``build``) whose inputs were not rebuilt in this run are kept; partial builds resume."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     if only is not None and only not in DATABASES:
         raise ValueError(f"unknown database {only!r}; choose one of {DATABASES}")
     wanted = DATABASES if only is None else (only,)
     built: dict[str, ThrowDatabase] = {}
+    rebuilt: set[str] = set()
 
     def bar(name: str, total: int):
         return progress_factory(name, total) if progress_factory else None
+
+    def finished(name: str) -> ThrowDatabase | None:
+        """The file in ``out`` if this very build made it from inputs that are still current."""
+        path = out / f"{name}.npz"
+        if any(dep in rebuilt for dep in _DEPENDS[name]) or not path.exists():
+            return None
+        if name in GPRS and not (out / f"{GPRS[name]}.npz").exists():
+            return None
+        db = ThrowDatabase.load(path)
+        return db if db.metadata.get("build") == _build_id(name, config) else None
 
     def get(name: str) -> ThrowDatabase:
         if name in built:
             return built[name]
         path = out / f"{name}.npz"
-        if name not in wanted and path.exists():
-            built[name] = ThrowDatabase.load(path)
-            return built[name]
+        reuse = finished(name) if only is None else None
+        if reuse is None and name not in wanted and path.exists():
+            reuse = ThrowDatabase.load(path)  # --only: the user's other files, as they are
+        if reuse is not None:
+            built[name] = reuse
+            return reuse
         if name == "D_AE":
             with _maybe(bar("D_AE", config.n_ae)) as progress:
                 db = build_ae(out, config, workers, progress)
@@ -304,15 +322,39 @@ def build_all(
         else:
             gpr, db = generalise(get("D_r"), "D_g", config)
             gpr.save(out / "gpr_real.npz")
+        db.metadata["build"] = _build_id(name, config)
         db.save(path)
         (out / f"{name}.partial.npz").unlink(missing_ok=True)
-        built[name] = db
+        built[name], _ = db, rebuilt.add(name)
         return db
 
     for name in DATABASES:
         if name in wanted:
             get(name)
+    if only is not None:
+        changed = {only}
+        for n in DATABASES:  # in build order, so this follows chains (D_AE -> D_r -> D_g)
+            if changed & set(_DEPENDS[n]):
+                changed.add(n)
+        stale = [n for n in DATABASES if n in changed - {only} and (out / f"{n}.npz").exists()]
+        if stale:
+            warnings.warn(
+                f"{only} was rebuilt; {', '.join(stale)} in {out} were made from the old {only} and are now "
+                f"stale: rebuild them (--only {stale[0]}) or run the whole build",
+                UserWarning,
+                stacklevel=2,
+            )
     return built
+
+
+#: Which databases each one is made from (D_r's throws come from the GPR trained on D_AE).
+_DEPENDS = {"D_AE": (), "D_s": ("D_AE",), "D_r": ("D_AE",), "D_g": ("D_r",)}
+
+
+def _build_id(name: str, config: BuildConfig) -> dict[str, Any]:
+    """What a finished file must have been built with to be reused."""
+    physics = REALITY_GAP if name == "D_r" else NOMINAL
+    return {"config": repr(config), "physics": physics.as_dict()}
 
 
 class _maybe:

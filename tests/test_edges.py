@@ -1,5 +1,6 @@
 """Rough edges found in use: damaged files, odd inputs, wrong envs (issue 14)."""
 
+import dataclasses
 import shutil
 
 import gymnasium as gym
@@ -10,7 +11,14 @@ import latent_wrappers  # noqa: F401
 import throwing_env  # noqa: F401
 from latent_wrappers import storage
 from latent_wrappers.codecs import Codec
-from latent_wrappers.databases import ThrowDatabase, data_dir, load_database
+from latent_wrappers.databases import (
+    DATABASES,
+    BuildConfig,
+    ThrowDatabase,
+    build_all,
+    data_dir,
+    load_database,
+)
 from latent_wrappers.envs import resolve_codec, resolve_gpr
 from latent_wrappers.wrappers import LatentActionWrapper, ResidualActionWrapper
 from throwing_env.env import TARGET_AREA
@@ -165,3 +173,45 @@ def test_wrapping_a_non_throwing_env_is_a_clear_error():
         LatentActionWrapper(gym.make("CartPole-v1"), codec)
     with pytest.raises(ValueError, match="76"):
         ResidualActionWrapper(gym.make("Pendulum-v1"), resolve_gpr("gpr_ae"))
+
+
+# ------------------------------------------------------------------ database builds reuse finished files
+SMALL = BuildConfig(n_ae=16, grid=3, real_grid=2, batch=8)
+
+
+def test_build_reuses_finished_matching_files_and_flags_stale_ones(tmp_path):
+    build_all(tmp_path, SMALL, workers=2)
+    checksums = {n: storage.load(tmp_path / f"{n}.npz", "throw_database")[1]["checksum"] for n in DATABASES}
+    opened = []
+
+    class Stop(Exception):
+        pass
+
+    def bars(name, total, stop_at=None):
+        opened.append(name)
+        if name == stop_at:
+            raise Stop
+
+    built = build_all(tmp_path, SMALL, workers=2, progress_factory=bars)
+    assert opened == [] and set(built) == set(DATABASES)  # nothing executed again
+    for n in DATABASES:
+        assert storage.load(tmp_path / f"{n}.npz", "throw_database")[1]["checksum"] == checksums[n]
+
+    # A build killed during D_r keeps D_AE: the next run executes only D_r.
+    (tmp_path / "D_r.npz").unlink()
+    with pytest.raises(Stop):
+        build_all(tmp_path, SMALL, workers=2, progress_factory=lambda n, t: bars(n, t, stop_at="D_r"))
+    opened.clear()
+    build_all(tmp_path, SMALL, workers=2, progress_factory=bars)
+    assert opened == ["D_r"]
+
+    # Another configuration is not "finished": D_AE is rebuilt.
+    opened.clear()
+    other = dataclasses.replace(SMALL, seed=1)
+    with pytest.raises(Stop):
+        build_all(tmp_path, other, workers=2, progress_factory=lambda n, t: bars(n, t, stop_at="D_AE"))
+    assert opened == ["D_AE"]
+
+    # Rebuilding D_r alone leaves D_g, made from the old D_r, stale: say so.
+    with pytest.warns(UserWarning, match="D_g"):
+        build_all(tmp_path, SMALL, only="D_r", workers=2)
