@@ -2,6 +2,7 @@
 
 import numpy as np
 import pytest
+from marks import gp_at_bounds
 
 from latent_wrappers import storage
 from latent_wrappers.databases import (
@@ -22,6 +23,7 @@ def smooth(q):
     return np.stack([np.sin(3 * q[:, 0]) + q[:, 1] ** 2, q[:, 0] * q[:, 1], np.cos(q[:, 1])], axis=-1)
 
 
+@gp_at_bounds
 @pytest.mark.parametrize("kernel", ["rbf", "paper"])
 def test_gpr_reproduces_training_points_and_interpolates(kernel):
     rng = np.random.default_rng(0)
@@ -41,6 +43,7 @@ def test_gpr_reproduces_training_points_and_interpolates(kernel):
     assert np.all(far_std > std.max(axis=0))  # less sure far from the data
 
 
+@gp_at_bounds
 def test_gpr_save_load_round_trip(tmp_path):
     rng = np.random.default_rng(1)
     q = rng.uniform(TARGET_AREA.low, TARGET_AREA.high, (30, 2))
@@ -101,6 +104,7 @@ def test_database_round_trip_and_refusals(tmp_path):
 SMALL = BuildConfig(n_ae=24, grid=4, real_grid=2, batch=8)
 
 
+@gp_at_bounds
 def test_small_build_end_to_end(tmp_path):
     built = build_all(tmp_path, SMALL, workers=2)
     assert set(built) == set(DATABASES)
@@ -116,6 +120,7 @@ def test_small_build_end_to_end(tmp_path):
     assert not list(tmp_path.glob("*.partial.npz"))
 
 
+@gp_at_bounds
 def test_resume_after_interruption_gives_the_same_database(tmp_path):
     whole = build_all(tmp_path / "whole", SMALL, only="D_AE", workers=2)["D_AE"]
 

@@ -6,6 +6,7 @@ import shutil
 import gymnasium as gym
 import numpy as np
 import pytest
+from marks import gp_at_bounds
 
 import latent_wrappers  # noqa: F401
 import throwing_env  # noqa: F401
@@ -179,6 +180,7 @@ def test_wrapping_a_non_throwing_env_is_a_clear_error():
 SMALL = BuildConfig(n_ae=16, grid=3, real_grid=2, batch=8)
 
 
+@gp_at_bounds
 def test_build_reuses_finished_matching_files_and_flags_stale_ones(tmp_path):
     build_all(tmp_path, SMALL, workers=2)
     checksums = {n: storage.load(tmp_path / f"{n}.npz", "throw_database")[1]["checksum"] for n in DATABASES}
