@@ -217,3 +217,15 @@ def test_build_reuses_finished_matching_files_and_flags_stale_ones(tmp_path):
     # Rebuilding D_r alone leaves D_g, made from the old D_r, stale: say so.
     with pytest.warns(UserWarning, match="D_g"):
         build_all(tmp_path, SMALL, only="D_r", workers=2)
+
+
+def test_readme_quickstart_throws_a_valid_throw():
+    import re
+    from pathlib import Path
+
+    readme = (Path(__file__).parent.parent / "README.md").read_text()
+    block = re.search(r"## Python quickstart\n\n```python\n(.*?)```", readme, re.S).group(1)
+    for _ in range(6):  # a random CDMP action would be invalid in some of these (~40 % each)
+        namespace: dict = {}
+        exec(compile(block, "README quickstart", "exec"), namespace)  # noqa: S102
+        assert namespace["info"]["valid"] and np.isfinite(namespace["info"]["error"])
