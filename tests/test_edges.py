@@ -229,3 +229,16 @@ def test_readme_quickstart_throws_a_valid_throw():
         namespace: dict = {}
         exec(compile(block, "README quickstart", "exec"), namespace)  # noqa: S102
         assert namespace["info"]["valid"] and np.isfinite(namespace["info"]["error"])
+
+
+# ------------------------------------------------------------------ packaging
+def test_license_is_an_spdx_string_with_its_file():
+    import tomllib
+    from pathlib import Path
+
+    root = Path(__file__).parent.parent
+    project = tomllib.loads((root / "pyproject.toml").read_text())["project"]
+    assert project["license"] == "BSD-3-Clause"
+    assert project["license-files"] and all((root / f).is_file() for f in project["license-files"])
+    text = (root / project["license-files"][0]).read_text()
+    assert "Redistribution and use in source and binary forms" in text
