@@ -242,3 +242,15 @@ def test_license_is_an_spdx_string_with_its_file():
     assert project["license-files"] and all((root / f).is_file() for f in project["license-files"])
     text = (root / project["license-files"][0]).read_text()
     assert "Redistribution and use in source and binary forms" in text
+
+
+# ------------------------------------------------------------------ progress
+@pytest.mark.parametrize("algorithm", ["a2c", "sac"])
+def test_sb3_progress_counts_the_training_throws_exactly(algorithm):
+    from agents.sb3 import SB3Agent
+    from toy import QuadraticThrowEnv
+
+    calls = []
+    history = SB3Agent(algorithm).run(QuadraticThrowEnv(), budget=20, seed=0, progress=calls.append)
+    assert len(calls) == 20  # not the 4 extra of a2c's last 8-step rollout, nor the 25 evaluation throws
+    assert len(history) == 20

@@ -36,18 +36,30 @@ class SB3Config:
 
 
 class _Recorder(gym.Wrapper):
-    """Records every throw's action, reward and hit."""
+    """Records every throw's action, reward and hit; reports the first ``budget`` to ``progress``."""
 
-    def __init__(self, env: gym.Env, history: History, progress=None) -> None:
+    def __init__(self, env: gym.Env, history: History, budget: int, progress=None) -> None:
         super().__init__(env)
-        self.history, self.progress = history, progress
+        self.history, self.budget, self.progress = history, budget, progress
 
     def step(self, action):
         obs, reward, terminated, truncated, info = self.env.step(action)
         self.history.record(action, reward, info)
-        if self.progress is not None:
+        if self.progress is not None and len(self.history) <= self.budget:
             self.progress(self.history)
         return obs, reward, terminated, truncated, info
+
+
+def _stop_at(history: History, budget: int):
+    """An SB3 callback that ends ``learn`` after exactly ``budget`` throws (on-policy learners
+    would otherwise finish their last rollout: A2C's 8 steps, PPO's ``n_steps``)."""
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    class StopAtBudget(BaseCallback):
+        def _on_step(self) -> bool:
+            return len(history) < budget
+
+    return StopAtBudget()
 
 
 class SB3Agent:
@@ -100,7 +112,8 @@ class SB3Agent:
         history = History()
         # The recorder sits inside the rescaling: it records actions in the env's coordinates.
         ones = np.ones(space.shape, dtype=np.float32)
-        train_env = gym.wrappers.RescaleAction(_Recorder(env, history, progress), -ones, ones)
+        recorder = _Recorder(env, history, budget, progress)
+        train_env = gym.wrappers.RescaleAction(recorder, -ones, ones)
         cls = {"ppo": sb3.PPO, "sac": sb3.SAC, "td3": sb3.TD3, "a2c": sb3.A2C}[self.algorithm]
         settings = self._settings(budget)
         if self.algorithm == "td3":
@@ -108,8 +121,9 @@ class SB3Agent:
                 "action_noise", NormalActionNoise(np.zeros(space.shape), 0.2 * np.ones(space.shape))
             )
         model = cls("MlpPolicy", train_env, seed=seed, device="cpu", verbose=0, **settings)
-        model.learn(total_timesteps=budget)
+        model.learn(total_timesteps=budget, callback=_stop_at(history, budget))
         training = len(history)
+        recorder.progress = None  # the evaluation throws are not training throws
         history.extra["evaluation"] = self._evaluate(model, train_env, target, seed)
         # The evaluation throws were recorded too; keep the history to the training throws.
         for name in ("actions", "errors", "rewards", "hits"):
