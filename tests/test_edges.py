@@ -247,8 +247,9 @@ def test_license_is_an_spdx_string_with_its_file():
 # ------------------------------------------------------------------ progress
 @pytest.mark.parametrize("algorithm", ["a2c", "sac"])
 def test_sb3_progress_counts_the_training_throws_exactly(algorithm):
-    from agents.sb3 import SB3Agent
     from toy import QuadraticThrowEnv
+
+    from agents.sb3 import SB3Agent
 
     calls = []
     history = SB3Agent(algorithm).run(QuadraticThrowEnv(), budget=20, seed=0, progress=calls.append)
