@@ -129,7 +129,7 @@ class TalosThrowEnv(gym.Env):
     - v0: initial release.
     """
 
-    metadata = {"render_modes": ["rgb_array", "human"], "render_fps": 30}
+    metadata = {"render_modes": ["rgb_array", "rgb_array_list", "human"], "render_fps": 30}
 
     def __init__(
         self,
@@ -229,11 +229,13 @@ class TalosThrowEnv(gym.Env):
         if self.render_mode is None:
             gym.logger.warn("render() called without a render_mode; pass render_mode='rgb_array'")
             return None
-        from throwing_env.rendering import render_final_frame, show_human
+        from throwing_env.rendering import render_final_frame, render_list, show_human
 
         if self.render_mode == "human":
             show_human(self)
             return None
+        if self.render_mode == "rgb_array_list":
+            return render_list(self)
         return render_final_frame(self)
 
     def close(self) -> None:

@@ -35,15 +35,41 @@ def _use_egl_when_headless() -> None:
 _use_egl_when_headless()
 
 
+#: Video formats by file suffix (MP4 through the imageio-ffmpeg dependency).
+VIDEO_SUFFIXES = (".gif", ".mp4")
+#: The ball's marker and its flight path: a saturated orange that survives the GIF palette.
+BALL_RGBA = (1.0, 0.45, 0.0, 1.0)
+PATH_RGBA = (1.0, 0.55, 0.05, 0.9)
+
+
 def side_camera() -> mujoco.MjvCamera:
-    """A fixed camera looking at the throwing plane from the robot's left."""
+    """A fixed camera looking at the throwing plane from the robot's left, the throwing arm's
+    side (azimuth -90: the camera stands at +y and looks towards -y), so the body hides none
+    of the swing; the throw goes to the left of the picture."""
     cam = mujoco.MjvCamera()
     cam.type = mujoco.mjtCamera.mjCAMERA_FREE
     cam.lookat[:] = [0.9, 0.294, 0.95]
     cam.distance = 4.2
-    cam.azimuth = 90.0
+    cam.azimuth = -90.0
     cam.elevation = -8.0
     return cam
+
+
+def check_video_path(path: str | os.PathLike) -> Path:
+    """``path`` if its suffix is a video format this module writes, else a ``ValueError``."""
+    path = Path(path)
+    if path.suffix.lower() not in VIDEO_SUFFIXES:
+        raise ValueError(f"video path must end in .gif or .mp4, got {path.name!r}")
+    if path.is_dir():
+        raise ValueError(f"video path {path} is a directory")
+    if path.suffix.lower() == ".mp4":
+        try:
+            import imageio_ffmpeg
+
+            imageio_ffmpeg.get_ffmpeg_exe()
+        except (ImportError, RuntimeError) as error:
+            raise ValueError(f"MP4 needs imageio-ffmpeg (pip install imageio-ffmpeg): {error}") from None
+    return path
 
 
 def _renderer(env) -> mujoco.Renderer:
@@ -63,7 +89,7 @@ def _set_state(env, qpos: np.ndarray) -> mujoco.MjData:
     return data
 
 
-def _draw_path(scene: mujoco.MjvScene, points: np.ndarray, rgba=(0.95, 0.55, 0.1, 0.8), radius=0.008) -> None:
+def _draw_path(scene: mujoco.MjvScene, points: np.ndarray, rgba=PATH_RGBA, radius=0.014) -> None:
     for p in points:
         if scene.ngeom >= scene.maxgeom:
             break
@@ -75,15 +101,20 @@ def _draw_path(scene: mujoco.MjvScene, points: np.ndarray, rgba=(0.95, 0.55, 0.1
             np.eye(3).flatten(),
             np.asarray(rgba, dtype=np.float32),
         )
+        scene.geoms[scene.ngeom].emission = 0.7  # nearly unlit: the same orange on every side
         scene.ngeom += 1
 
 
 def render_frame(env, qpos: np.ndarray, ball_path: np.ndarray | None = None) -> np.ndarray:
+    """One picture; the ball gets a marker twice its size (the 6.6 cm ball alone is ~9 px at
+    640 x 480) and ``ball_path`` is drawn as a trail."""
     renderer = _renderer(env)
     data = _set_state(env, qpos)
     renderer.update_scene(data, camera=side_camera())
     if ball_path is not None and len(ball_path):
         _draw_path(renderer.scene, ball_path)
+    ball = data.xpos[env.simulator.model.body("ball").id]
+    _draw_path(renderer.scene, ball[None], rgba=BALL_RGBA, radius=2 * env.simulator.physics.ball_radius)
     return renderer.render().copy()
 
 
@@ -97,36 +128,97 @@ def render_final_frame(env) -> np.ndarray:
 
 
 def throw_frames(env, fps: int = 30) -> list[np.ndarray]:
-    """Frames of the last recorded throw at ``fps`` (needs ``record_trajectory``)."""
+    """Frames of the last recorded throw at ``fps`` (needs ``record_trajectory``), from the
+    start pose to the landing: one per ``1 / fps`` s of the throw, plus its last moment."""
     result = env._last_result
     if result is None or result.trajectory is None:
         raise ValueError("no recorded throw: reset with options={'record_trajectory': True} and step first")
     traj = result.trajectory
     step = max(1, int(round(1.0 / (fps * env.simulator.dt))))
+    trail = max(1, step // 3)  # three trail points per frame interval
     frames = []
     for k in range(0, len(traj["time"]), step):
-        frames.append(render_frame(env, traj["qpos"][k], traj["ball_position"][: k + 1 : 5]))
-    frames.append(render_frame(env, traj["qpos"][-1], traj["ball_position"][::5]))
+        frames.append(render_frame(env, traj["qpos"][k], traj["ball_position"][: k + 1 : trail]))
+    frames.append(render_frame(env, traj["qpos"][-1], traj["ball_position"][::trail]))
     return frames
 
 
+def _gif_bytes(frames: list[np.ndarray], fps: int) -> bytes:
+    """A GIF on one shared palette that reserves the ball's and path's orange: a per-frame
+    adaptive palette spends its few colours on sky and floor and greys the small orange out."""
+    import io
+
+    from PIL import Image
+
+    last = frames[-1].astype(int)
+    warm = frames[-1][(last[..., 0] > last[..., 1] + 20) & (last[..., 1] > last[..., 2])]  # ball, path, edges
+    pure = np.round(np.array([BALL_RGBA[:3], PATH_RGBA[:3]]) * 255).astype(np.uint8)
+    width = frames[0].shape[1]
+    # Weigh the orange pixels (with their anti-aliased edges) like a third of the picture.
+    tint = np.resize(np.concatenate([pure, warm]), (frames[0].shape[0], width, 3))
+    source = Image.fromarray(np.concatenate([frames[0], frames[-1], tint]))
+    palette = source.quantize(colors=255, method=Image.Quantize.MEDIANCUT)
+    images = [Image.fromarray(f).quantize(palette=palette, dither=Image.Dither.NONE) for f in frames]
+    buffer = io.BytesIO()
+    images[0].save(
+        buffer,
+        format="GIF",
+        save_all=True,
+        append_images=images[1:],
+        duration=1000 / fps,
+        loop=0,
+        optimize=False,
+    )
+    return buffer.getvalue()
+
+
 def save_throw_video(env, path: str | os.PathLike, fps: int = 30) -> Path:
-    """Write the last recorded throw as a GIF or MP4 (by extension), atomically."""
+    """Write the last recorded throw as a GIF or MP4 (H.264, by suffix), atomically. An
+    unsupported suffix is refused before anything is rendered."""
     import imageio.v3 as iio
 
     from throwing_env.io import write_bytes_atomic
 
-    path = Path(path)
+    path = check_video_path(path)
     frames = throw_frames(env, fps=fps)
-    ext = path.suffix.lower()
-    if ext == ".gif":
-        data = iio.imwrite("<bytes>", np.stack(frames), extension=".gif", duration=1000 / fps, loop=0)
-    elif ext in (".mp4", ".webm", ".mkv"):
-        data = iio.imwrite("<bytes>", np.stack(frames), extension=ext, fps=fps)
-    else:
-        raise ValueError(f"video path must end in .gif or .mp4, got {path.name!r}")
+    if path.suffix.lower() == ".gif":
+        data = _gif_bytes(frames, fps)
+    else:  # yuv420p H.264 plays everywhere; imageio pads odd sizes to 16-pixel blocks
+        data = iio.imwrite("<bytes>", np.stack(frames), extension=".mp4", fps=fps, plugin="FFMPEG")
     write_bytes_atomic(path, data)
     return path
+
+
+def render_list(env) -> list[np.ndarray]:
+    """``render_mode="rgb_array_list"``: every frame of the last throw at ``render_fps``, or the
+    start picture when there was no throw since ``reset``."""
+    if env._last_result is None or env._last_result.trajectory is None:
+        return [render_final_frame(env)]
+    return throw_frames(env, fps=env.metadata["render_fps"])
+
+
+try:
+    from gymnasium.wrappers import RecordVideo as _RecordVideo
+except ImportError:  # pragma: no cover
+    _RecordVideo = None
+
+
+if _RecordVideo is not None:
+
+    class RecordThrowVideo(_RecordVideo):
+        """Gymnasium's ``RecordVideo`` that films every frame of a throw.
+
+        ``RecordVideo`` keeps only the last frame of an ``rgb_array_list`` render, one still per
+        step; a throw is one step, so this subclass keeps the whole list. Needs ``moviepy``
+        (``pip install 'talos-throwing[video]'``) and ``render_mode="rgb_array_list"``.
+        """
+
+        def _capture_frame(self):
+            frames = self.env.render()
+            if not isinstance(frames, list):
+                return super()._capture_frame()
+            self.render_history += frames
+            self.recorded_frames += frames
 
 
 def show_human(env) -> None:

@@ -59,6 +59,10 @@ def _run(args: argparse.Namespace) -> int:
     from throwing_env.env import default_throw
     from throwing_env.io import write_json_atomic
 
+    if args.video:
+        from throwing_env.rendering import check_video_path
+
+        check_video_path(args.video)  # an unusable path fails now, not after the throw
     theta = default_throw() if args.params is None else load_params(args.params)
     render_mode = "rgb_array" if args.video else None
     env = gym.make(args.env, render_mode=render_mode)
