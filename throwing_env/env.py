@@ -124,6 +124,8 @@ class TalosThrowEnv(gym.Env):
     width=640, height=480)``. ``physics`` is a dict of
     :class:`~throwing_env.physics.PhysicsParams` overrides (or a ``PhysicsParams``) applied to
     the id's base physics; ``throwing/TalosThrowRealityGap-v0`` starts from ``REALITY_GAP``.
+    ``render_mode``: ``"rgb_array"`` (the scene after the throw), ``"rgb_array_list"`` (every
+    frame of the throw at ``metadata["render_fps"]``) or ``"human"`` (MuJoCo's viewer).
 
     ## Version history
     - v0: initial release.
