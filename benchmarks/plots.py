@@ -58,3 +58,34 @@ def plot_learning_run(path, history, env, target, final_action: np.ndarray | Non
     bx.legend()
     bx.set_title("final throw")
     return save_figure(fig, path)
+
+
+def readable_log_axis(ax, which: str = "y", ticks=None) -> None:
+    """Plain-number tick labels on a log axis, few enough not to overlap: fixed ``ticks`` if
+    given; else 1-2-5 per decade (or one per decade over > 3 decades), and evenly spread nice
+    numbers when the axis spans less than a decade (where matplotlib labels crowded minor ticks)."""
+    from matplotlib.ticker import FixedLocator, FuncFormatter, LogLocator, MaxNLocator, NullFormatter
+
+    axis = ax.xaxis if which == "x" else ax.yaxis
+    lo, hi = sorted(ax.get_xlim() if which == "x" else ax.get_ylim())
+    if ticks is None:
+        decades = np.log10(hi / lo)
+        if decades >= 1:
+            axis.set_major_locator(LogLocator(base=10, subs=(1.0,) if decades > 3 else (1.0, 2.0, 5.0)))
+        else:
+            values = [v for v in MaxNLocator(nbins=4).tick_values(lo, hi) if lo <= v <= hi and v > 0]
+            axis.set_major_locator(FixedLocator(values))
+    else:
+        axis.set_major_locator(FixedLocator(list(ticks)))
+    axis.set_major_formatter(FuncFormatter(lambda v, _: f"{v:g}"))
+    axis.set_minor_formatter(NullFormatter())
+
+
+def mark_paper(ax, x, y, label: str, **kwargs):
+    """The paper's number as a black star (one per point), labelled for the legend."""
+    style = {"marker": "*", "ms": 14, "color": "k", "ls": "none", "zorder": 5} | kwargs
+    return ax.plot(np.atleast_1d(x), np.atleast_1d(y), label=label, **style)[0]
+
+
+def format_p(p) -> str:
+    return "n/a" if p is None or not np.isfinite(p) else f"{p:.3g}"

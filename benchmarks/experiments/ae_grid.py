@@ -126,22 +126,36 @@ def _at(grid, config: Config, L: int, n: int):
 
 
 def _plot(path: Path, grid, config: Config) -> None:
-    from benchmarks.plots import pyplot, save_figure
+    from benchmarks.plots import mark_paper, pyplot, readable_log_axis, save_figure
 
     plt = pyplot()
-    fig, axes = plt.subplots(1, 3, figsize=(14, 4))
+    fig, axes = plt.subplots(1, 3, figsize=(15, 4.4), layout="constrained")
+    fig.get_layout_engine().set(wspace=0.06)
     scale = {
         "MSE_pos": (1e3, "MSE_pos (mm)"),
         "MSE_phi": (np.degrees(1.0), "MSE_phi (deg)"),
-        "MSE_theta": (1.0, "MSE_theta"),
+        "MSE_theta": (1.0, "MSE_theta (CDMP weights: m for x, z; rad for rot_y)"),
     }
+    paper = {"MSE_pos": 10.0, "MSE_phi": 3.0}  # section 4.1: ~1 cm and ~3 deg at L = 4, 300 throws
     for ax, m in zip(axes, METRICS, strict=True):
         factor, label = scale[m]
         for i, L in enumerate(config.latents):
             ax.plot(config.sizes, grid[m][i] * factor, "o-", ms=3, label=f"L = {L}")
+        if m in paper:
+            mark_paper(ax, 300, paper[m], "paper, L = 4, 300 throws")
+            ax.annotate(
+                "paper (L = 4)", (300, paper[m]), xytext=(6, -12), textcoords="offset points", fontsize=8
+            )
         ax.set_xscale("log")
         ax.set_yscale("log")
+        readable_log_axis(ax, "x", ticks=config.sizes)
+        readable_log_axis(ax, "y")
         ax.set_xlabel("training throws")
         ax.set_ylabel(label)
-    axes[0].legend(fontsize=7, ncol=2)
+        ax.grid(True, which="major", alpha=0.3)
+    handles, labels = axes[0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="outside right center", fontsize=8)
+    fig.suptitle(
+        f"AE reconstruction error on {config.held_out} held-out throws, mean of M = {config.networks}"
+    )
     save_figure(fig, path)

@@ -97,28 +97,35 @@ def run(config: Config, out: Path, backend: str = "local", workers: int | None =
         for c, r in zip(cs, results, strict=True)
     ]
     write_csv(out / f"{NAME}.csv", rows)
-    _plot(out / f"{NAME}.png", by_space, config.budget)
+    _plot(out / f"{NAME}.png", by_space, config.budget, p_value=summary["anova_p"])
     from throwing_env.io import write_json_atomic
 
     write_json_atomic(out / f"{NAME}.json", finite(summary))
     return finite(summary)
 
 
-def _plot(path: Path, by_space: dict[str, list[dict]], budget: int) -> None:
-    from benchmarks.plots import pyplot, save_figure
+def _plot(path: Path, by_space: dict[str, list[dict]], budget: int, p_value: float | None = None) -> None:
+    """Median and interquartile band of the best error so far: quantiles, unlike mean +- std,
+    never leave the range of errors that happened (a log axis cuts a negative mean - std)."""
+    from benchmarks.plots import format_p, pyplot, save_figure
 
     plt = pyplot()
-    fig, ax = plt.subplots(figsize=(7, 4))
+    fig, ax = plt.subplots(figsize=(7, 4.2))
     x = np.arange(1, budget + 1)
     for space, color in (("cdmp", "tab:orange"), ("latent", "tab:blue")):
         curves = np.array([best_so_far(r["errors"], budget) for r in by_space[space]])
-        curves = np.where(np.isfinite(curves), curves, np.nan)
-        mean, std = np.nanmean(curves, axis=0), np.nanstd(curves, axis=0)
-        ax.plot(x, mean, color=color, label=f"PoWER in {space} space")
-        ax.fill_between(x, np.maximum(mean - std, 1e-3), mean + std, color=color, alpha=0.2)
-    ax.axhline(0.09, color="g", ls="--", label="hit radius")
+        curves = np.where(np.isfinite(curves), curves, np.nan)  # no valid throw yet
+        q25, median, q75 = np.nanquantile(curves, [0.25, 0.5, 0.75], axis=0)
+        n = len(curves)
+        ax.plot(x, median, color=color, label=f"PoWER in {space} space: median, 25-75 % (n = {n})")
+        ax.fill_between(x, q25, q75, color=color, alpha=0.2)
+    ax.axhline(0.09, color="g", ls="--", label="hit radius 0.09 m")
     ax.set_yscale("log")
     ax.set_xlabel("iteration (throw)")
     ax.set_ylabel("best landing error so far (m)")
-    ax.legend()
+    ax.set_title(
+        f"throws to the first hit, one-way ANOVA: p = {format_p(p_value)} (paper: p = 0.0457, latent faster)",
+        fontsize=9,
+    )
+    ax.legend(fontsize=8)
     save_figure(fig, path)

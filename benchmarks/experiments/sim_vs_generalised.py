@@ -120,20 +120,25 @@ def run(config: Config, out: Path, backend: str = "local", workers: int | None =
             for c, r in zip(cs, results, strict=True)
         ],
     )
-    _plot(out / f"{NAME}.png", a, b, config.budget)
+    _plot(out / f"{NAME}.png", a, b, config.budget, p_value=p)
     from throwing_env.io import write_json_atomic
 
     write_json_atomic(out / f"{NAME}.json", finite(summary))
     return finite(summary)
 
 
-def _plot(path: Path, a: np.ndarray, b: np.ndarray, budget: int) -> None:
-    from benchmarks.plots import pyplot, save_figure
+def _plot(path: Path, a: np.ndarray, b: np.ndarray, budget: int, p_value: float | None = None) -> None:
+    from benchmarks.plots import format_p, mark_paper, pyplot, save_figure
 
     plt = pyplot()
-    fig, ax = plt.subplots(figsize=(6, 4))
-    ax.boxplot([a, b], tick_labels=["AE_s (simulated D_s)", "AE_g (generalised D_g)"])
+    fig, ax = plt.subplots(figsize=(6.5, 4.2))
+    ax.boxplot(
+        [a, b], tick_labels=[f"AE_s (simulated D_s)\nn = {len(a)}", f"AE_g (generalised D_g)\nn = {len(b)}"]
+    )
     ax.axhline(budget + 1, color="r", ls=":", label="no hit within budget")
+    # Section 4.2 (real robot, 3 targets x 3 runs): at most 14 throws with AE_s, 13 with AE_g.
+    mark_paper(ax, [1, 2], [14, 13], "paper's worst case: 14 (AE_s), 13 (AE_g) throws")
     ax.set_ylabel("throws to the first hit (reality-gap env)")
-    ax.legend()
+    ax.set_title(f"one-way ANOVA: p = {format_p(p_value)} (paper: p > 0.05)", fontsize=9)
+    ax.legend(fontsize=8)
     save_figure(fig, path)
