@@ -49,6 +49,10 @@ def resolve_codec(codec: str | os.PathLike | Codec, latent: int | None = None) -
             return shipped
         return _trained(database, int(latent), kind)
     path = Path(codec)
+    if path.is_dir():
+        raise ValueError(
+            f"codec {codec!r} is a directory; give a codec file or a shipped name {sorted(SHIPPED_CODECS)}"
+        )
     if not path.is_file():
         raise ValueError(f"codec {codec!r} is neither a shipped codec {sorted(SHIPPED_CODECS)} nor a file")
     loaded = Codec.load(path)

@@ -255,3 +255,13 @@ def test_sb3_progress_counts_the_training_throws_exactly(algorithm):
     history = SB3Agent(algorithm).run(QuadraticThrowEnv(), budget=20, seed=0, progress=calls.append)
     assert len(calls) == 20  # not the 4 extra of a2c's last 8-step rollout, nor the 25 evaluation throws
     assert len(history) == 20
+
+
+def test_directories_given_as_files_are_named_as_directories(tmp_path):
+    from benchmarks.cli import main
+
+    with pytest.raises(ValueError, match="is a directory"):
+        resolve_codec(tmp_path)
+    with pytest.raises(ValueError, match="is a directory"):
+        ThrowDatabase.load(tmp_path)
+    assert main(["throw", "--target", "1.6", "0.5", "--params", str(tmp_path)]) == 2

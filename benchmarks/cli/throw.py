@@ -35,6 +35,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 def load_params(path: Path) -> np.ndarray:
+    if path.is_dir():
+        raise ValueError(f"parameter file {path} is a directory, expected a .npy or .json file")
     if not path.is_file():
         raise FileNotFoundError(f"parameter file {path} does not exist")
     if path.suffix == ".npy":
