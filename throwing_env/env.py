@@ -86,7 +86,8 @@ class TalosThrowEnv(gym.Env):
     physical units (see :class:`~throwing_env.layout.PlanarThrowLayout` for the named slices):
     the weights are bounded to the default throw's +- 40 (x, z) and +- 30 (rot_y), and
     ``tau`` (s) to [0.55, 1.5]. Out-of-bound actions are clipped and flagged
-    (``info["action_clipped"]``); NaN, inf or wrongly shaped actions raise ``ValueError``.
+    (``info["action_clipped"]``); NaN, inf, complex, non-numeric or wrongly shaped actions
+    raise ``ValueError``.
     Wrap with ``gymnasium.wrappers.RescaleAction(env, -1, 1)`` for Stable-Baselines3.
 
     ## Observation space
@@ -104,7 +105,8 @@ class TalosThrowEnv(gym.Env):
 
     ## Starting state
     ``reset(seed=...)`` draws a target uniformly from the area; ``reset(options={"target":
-    (d, h)})`` sets one (outside the area: ``ValueError``). The robot starts at the fixed
+    (d, h)})`` sets one (outside the area: ``ValueError``; up to 1e-6 outside: clamped into
+    it, so the observation is always in ``observation_space``). The robot starts at the fixed
     start pose with the ball resting in the cup.
 
     ## Episode end
