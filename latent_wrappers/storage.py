@@ -16,8 +16,6 @@ import hashlib
 import io
 import json
 import os
-import zipfile
-import zlib
 from pathlib import Path
 from typing import Any
 
@@ -95,11 +93,9 @@ def load(
             meta = json.loads(str(data["metadata"]))
         if not isinstance(meta, dict):
             raise ValueError("its metadata is not a JSON object")
-    # Damage surfaces as whatever layer trips first (zip headers, zlib, npy header, JSON, an
-    # unsupported zip flag): every one of them means this file cannot be trusted.
-    except (zipfile.BadZipFile, zlib.error, EOFError, OSError, KeyError, ValueError) as error:
-        raise ValueError(_damaged(path, error)) from None
-    except Exception as error:  # noqa: BLE001  (e.g. NotImplementedError for a flipped method field)
+    # Damage surfaces as whatever layer trips first (zip headers, zlib, the npy header, JSON, a
+    # zip flag numpy does not support): every one of them means this file cannot be trusted.
+    except Exception as error:  # noqa: BLE001
         raise ValueError(_damaged(path, error)) from None
     if meta.get("kind") != kind:
         raise ValueError(f"{path} holds a {meta.get('kind')!r}, expected a {kind!r}")

@@ -107,7 +107,7 @@ def run(config: Config, out: Path, backend: str = "local", workers: int | None =
 def _plot(path: Path, by_space: dict[str, list[dict]], budget: int, p_value: float | None = None) -> None:
     """Median and interquartile band of the best error so far: quantiles, unlike mean +- std,
     never leave the range of errors that happened (a log axis cuts a negative mean - std)."""
-    from benchmarks.plots import format_p, pyplot, save_figure
+    from benchmarks.plots import format_p, pyplot, readable_log_axis, save_figure
 
     plt = pyplot()
     fig, ax = plt.subplots(figsize=(7, 4.2))
@@ -121,6 +121,7 @@ def _plot(path: Path, by_space: dict[str, list[dict]], budget: int, p_value: flo
         ax.fill_between(x, q25, q75, color=color, alpha=0.2)
     ax.axhline(0.09, color="g", ls="--", label="hit radius 0.09 m")
     ax.set_yscale("log")
+    readable_log_axis(ax, "y")
     ax.set_xlabel("iteration (throw)")
     ax.set_ylabel("best landing error so far (m)")
     ax.set_title(
