@@ -11,7 +11,10 @@ from pathlib import Path
 def register(subparsers: argparse._SubParsersAction) -> None:
     parser = subparsers.add_parser("data", help="build or report the throw databases", description=__doc__)
     sub = parser.add_subparsers(dest="action", required=True, metavar="ACTION")
-    build = sub.add_parser("build", help="build the databases and GPRs (resumes an interrupted build)")
+    build = sub.add_parser(
+        "build",
+        help="build the databases and GPRs (keeps finished files of this build, resumes an interrupted one)",
+    )
     build.add_argument("--out", type=Path, default=Path("data"), help="output folder (default ./data)")
     build.add_argument("--only", choices=["D_AE", "D_s", "D_r", "D_g"], help="rebuild one database")
     build.add_argument("--workers", type=int, default=None, help="threads (default: all CPUs)")
