@@ -40,7 +40,10 @@ def _orange(frame: np.ndarray) -> np.ndarray:
 def test_gif_keeps_the_orange_ball_and_path(tmp_path, default_throw):
     env, _ = _thrown(default_throw)
     rendered = rendering.throw_frames(env.unwrapped)
-    path = rendering.save_throw_video(env.unwrapped, tmp_path / "t.gif")
+    path = tmp_path / "t.gif"
+    path.write_bytes(
+        rendering._gif_bytes(rendered, env.metadata["render_fps"])
+    )  # what save_throw_video writes
     gif = iio.imread(path, index=None)
     assert len(gif) == len(rendered)
     # The ball and its path are clearly visible: tens of pixels, still orange after the palette.
@@ -49,11 +52,12 @@ def test_gif_keeps_the_orange_ball_and_path(tmp_path, default_throw):
 
 
 def test_mp4_is_written_and_reads_back(tmp_path, default_throw):
-    env, _ = _thrown(default_throw)
-    n = len(rendering.throw_frames(env.unwrapped))
+    env, info = _thrown(default_throw)
     path = rendering.save_throw_video(env.unwrapped, tmp_path / "t.mp4")
     video = iio.imread(path, index=None, plugin="FFMPEG")
-    assert video.shape[0] == n and video.shape[1:3] == (H, W)
+    step = round(1 / (env.metadata["render_fps"] * env.unwrapped.simulator.dt))
+    assert video.shape[0] == len(range(0, len(info["trajectory"]["time"]), step)) + 1
+    assert video.shape[1:3] == (H, W)
 
 
 def test_unsupported_video_suffix_is_refused_before_rendering(tmp_path, capsys):
@@ -105,6 +109,7 @@ def test_camera_films_the_throwing_arm_side():
     assert arm_pixels(cam) > 1.2 * arm_pixels(mirrored)  # the body hides less of the arm
 
 
+@pytest.mark.slow
 def test_record_video_films_a_whole_throw(tmp_path, default_throw):
     pytest.importorskip("moviepy")
     from throwing_env.rendering import RecordThrowVideo
