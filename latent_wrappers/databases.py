@@ -325,7 +325,8 @@ def build_all(
         db.metadata["build"] = _build_id(name, config)
         db.save(path)
         (out / f"{name}.partial.npz").unlink(missing_ok=True)
-        built[name], _ = db, rebuilt.add(name)
+        built[name] = db
+        rebuilt.add(name)
         return db
 
     for name in DATABASES:
