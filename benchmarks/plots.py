@@ -73,7 +73,7 @@ def readable_log_axis(ax, which: str = "y", ticks=None) -> None:
         if decades >= 1:
             axis.set_major_locator(LogLocator(base=10, subs=(1.0,) if decades > 3 else (1.0, 2.0, 5.0)))
         else:
-            values = [v for v in MaxNLocator(nbins=4).tick_values(lo, hi) if lo <= v <= hi and v > 0]
+            values = [v for v in MaxNLocator(nbins=6).tick_values(lo, hi) if lo <= v <= hi and v > 0]
             axis.set_major_locator(FixedLocator(values))
     else:
         axis.set_major_locator(FixedLocator(list(ticks)))
