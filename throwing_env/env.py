@@ -110,8 +110,8 @@ class TalosThrowEnv(gym.Env):
     (rot_y) at its basis function's centre ``c_i``, so ``|w_i| <= alpha_z beta_z reach / c_i``
     (576 to 4,256 for x and z, 1,810 to 13,371 for rot_y, centred on zero), and ``tau`` (s)
     is in [0.4, 2.0] (:func:`action_bounds`). Most of this box is invalid throws.
-    Out-of-bound actions are clipped and flagged (``info["action_clipped"]``); NaN, inf or
-    wrongly shaped actions raise ``ValueError``.
+    Out-of-bound actions are clipped and flagged (``info["action_clipped"]``); NaN, inf,
+    complex, non-numeric or wrongly shaped actions raise ``ValueError``.
     Wrap with ``gymnasium.wrappers.RescaleAction(env, -1, 1)`` for Stable-Baselines3.
 
     ## Observation space
@@ -132,7 +132,8 @@ class TalosThrowEnv(gym.Env):
 
     ## Starting state
     ``reset(seed=...)`` draws a target uniformly from the area; ``reset(options={"target":
-    (d, h)})`` sets one (outside the area: ``ValueError``). The robot starts at the fixed
+    (d, h)})`` sets one (outside the area: ``ValueError``; up to 1e-6 outside: clamped into
+    it, so the observation is always in ``observation_space``). The robot starts at the fixed
     start pose with the ball resting in the cup.
 
     ## Episode end
@@ -157,6 +158,8 @@ class TalosThrowEnv(gym.Env):
     the id's base physics; ``throwing/TalosThrowRealityGap-v0`` starts from ``REALITY_GAP``
     (softer servos, in-loop latency, another ball and spoon, seeded execution noise, release
     variability and landing-measurement noise, a compliant stance; see docs/environment.md).
+    ``render_mode``: ``"rgb_array"`` (the scene after the throw), ``"rgb_array_list"`` (every
+    frame of the throw at ``metadata["render_fps"]``) or ``"human"`` (MuJoCo's viewer).
 
     ## Version history
     - v0: initial release (a narrow box: the default throw's weights +- 40 / +- 30, tau in
@@ -169,7 +172,7 @@ class TalosThrowEnv(gym.Env):
       in-loop latency, release variability, landing noise and a compliant stance.
     """
 
-    metadata = {"render_modes": ["rgb_array", "human"], "render_fps": 30}
+    metadata = {"render_modes": ["rgb_array", "rgb_array_list", "human"], "render_fps": 30}
 
     def __init__(
         self,
@@ -225,6 +228,8 @@ class TalosThrowEnv(gym.Env):
                     f"target {target.tolist()} is outside the target area: distance "
                     f"{self.target_area.distance} m, height {self.target_area.height} m"
                 )
+            # Within the 1e-6 tolerance: clamp, so the observation lies in observation_space.
+            target = np.clip(target, self.observation_space.low, self.observation_space.high)
         else:
             target = self.np_random.uniform(self.target_area.low, self.target_area.high)
         self._record_next = bool(options.pop("record_trajectory", self.record_trajectory))
@@ -248,7 +253,12 @@ class TalosThrowEnv(gym.Env):
         return self._target.astype(np.float32), reward, True, False, info
 
     def _check_action(self, action) -> tuple[np.ndarray, bool]:
-        a = np.asarray(action, dtype=float)
+        raw = np.asarray(action)
+        if raw.dtype.kind == "c":
+            raise ValueError("action is complex; throw parameters must be real numbers")
+        if raw.dtype.kind not in "iuf":
+            raise ValueError(f"action must hold real numbers, got dtype {raw.dtype}")
+        a = raw.astype(float)
         if a.shape != self.action_space.shape:
             raise ValueError(f"action must have shape {self.action_space.shape}, got {a.shape}")
         if not np.all(np.isfinite(a)):
@@ -262,11 +272,13 @@ class TalosThrowEnv(gym.Env):
         if self.render_mode is None:
             gym.logger.warn("render() called without a render_mode; pass render_mode='rgb_array'")
             return None
-        from throwing_env.rendering import render_final_frame, show_human
+        from throwing_env.rendering import render_final_frame, render_list, show_human
 
         if self.render_mode == "human":
             show_human(self)
             return None
+        if self.render_mode == "rgb_array_list":
+            return render_list(self)
         return render_final_frame(self)
 
     def close(self) -> None:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import numbers
 from dataclasses import dataclass
 from typing import Any
 
@@ -61,6 +62,14 @@ class PhysicsParams:
     at the soles: the arm's reaction torques sway the whole body during the throw."""
 
     def __post_init__(self) -> None:
+        # Any real number (numpy scalars included) is stored as a float; bools are not numbers here.
+        for f in dataclasses.fields(self):
+            value = getattr(self, f.name)
+            if isinstance(value, bool) or not isinstance(value, numbers.Real):
+                raise ValueError(
+                    f"physics.{f.name} must be a real number, got {value!r} ({type(value).__name__})"
+                )
+            object.__setattr__(self, f.name, float(value))
         positive = (
             "timestep",
             "servo_bandwidth",
@@ -72,7 +81,7 @@ class PhysicsParams:
         )
         for name in positive:
             value = getattr(self, name)
-            if not (isinstance(value, int | float) and value > 0 and value < float("inf")):
+            if not (value > 0 and value < float("inf")):
                 raise ValueError(f"physics.{name} must be a positive finite number, got {value!r}")
         nonnegative = (
             "joint_damping",
@@ -87,7 +96,7 @@ class PhysicsParams:
         )
         for name in nonnegative:
             value = getattr(self, name)
-            if not (isinstance(value, int | float) and 0 <= value < float("inf")):
+            if not (0 <= value < float("inf")):
                 raise ValueError(f"physics.{name} must be a finite number >= 0, got {value!r}")
         if self.timestep > 0.01:
             raise ValueError(f"physics.timestep must be <= 0.01 s for stable contacts, got {self.timestep}")

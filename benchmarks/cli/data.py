@@ -11,7 +11,10 @@ from pathlib import Path
 def register(subparsers: argparse._SubParsersAction) -> None:
     parser = subparsers.add_parser("data", help="build or report the throw databases", description=__doc__)
     sub = parser.add_subparsers(dest="action", required=True, metavar="ACTION")
-    build = sub.add_parser("build", help="build the databases and GPRs (resumes an interrupted build)")
+    build = sub.add_parser(
+        "build",
+        help="build the databases and GPRs (keeps finished files of this build, resumes an interrupted one)",
+    )
     build.add_argument("--out", type=Path, default=Path("data"), help="output folder (default ./data)")
     build.add_argument("--only", choices=["D_AE", "D_s", "D_r", "D_g"], help="rebuild one database")
     build.add_argument("--workers", type=int, default=None, help="threads (default: all CPUs)")
@@ -71,9 +74,15 @@ def _build(args: argparse.Namespace) -> int:
 
 
 def _report(args: argparse.Namespace) -> int:
+    from latent_wrappers.databases import DATABASES, GPRS, load_database, load_gpr
     from latent_wrappers.evaluation import evaluate, plot_databases, plot_explained_variance
     from throwing_env.io import write_json_atomic
 
+    # Check every file first, so a damaged one stops the report before any table is printed.
+    for name in DATABASES:
+        load_database(name, args.dir)
+    for name in GPRS.values():
+        load_gpr(name, args.dir)
     results = evaluate(args.dir, n_targets=args.targets, workers=args.workers)
     print(f"{'case':<15}{'median (m)':>12}{'p90 (m)':>10}{'hit rate':>10}{'invalid':>9}")
     for key, stats in results.items():

@@ -35,6 +35,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 def load_params(path: Path) -> np.ndarray:
+    if path.is_dir():
+        raise ValueError(f"parameter file {path} is a directory, expected a .npy or .json file")
     if not path.is_file():
         raise FileNotFoundError(f"parameter file {path} does not exist")
     if path.suffix == ".npy":
@@ -59,6 +61,10 @@ def _run(args: argparse.Namespace) -> int:
     from throwing_env.env import default_throw
     from throwing_env.io import write_json_atomic
 
+    if args.video:
+        from throwing_env.rendering import check_video_path
+
+        check_video_path(args.video)  # an unusable path fails now, not after the throw
     theta = default_throw() if args.params is None else load_params(args.params)
     render_mode = "rgb_array" if args.video else None
     env = gym.make(args.env, render_mode=render_mode)
