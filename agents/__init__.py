@@ -2,36 +2,126 @@
 
 ``agents.make(name, **config)`` builds one: ``"power"`` and ``"cmaes"`` search per target
 (ask/tell, stop at the first hit), ``"ppo"``, ``"sac"``, ``"td3"``, ``"a2c"`` (Stable-Baselines3)
-learn one policy across targets. Every agent has ``run(env, budget, seed, target, initial)``
-returning a :class:`~agents.base.History`. Agents know Gymnasium spaces and arrays only.
+learn one policy across targets. Every agent has ``run(env, budget, seed, target, initial,
+progress, scale)`` returning a :class:`~agents.base.History`; ``scale`` is the exploration
+unit per action dimension that the caller (the benchmark protocol) derives from data. Agents
+know Gymnasium spaces and arrays only.
+
+New agents: ``agents.register(name, factory)``, or an entry point in the group
+``talos_throwing.agents`` (``name = "module:factory"``) of an installed package; the factory
+takes the agent's settings as keyword arguments. See the tutorial in docs/tutorials.md.
 """
 
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Callable
+from dataclasses import dataclass
 from typing import Any
 
 from agents.base import Agent, History
 
 EPISODIC = ("power", "cmaes")
-AGENTS = EPISODIC + ("ppo", "sac", "td3", "a2c")
+SB3 = ("ppo", "sac", "td3", "a2c")
+AGENTS = EPISODIC + SB3
+ENTRY_POINT_GROUP = "talos_throwing.agents"
 
 
-def make(name: str, **config: Any) -> Agent:
-    """Build an agent by name; keyword arguments are fields of its config dataclass."""
-    if name == "power":
-        from agents.power import PoWER, PoWERConfig
+@dataclass(frozen=True)
+class AgentSpec:
+    """How the benchmarks build, tune and score an agent.
 
-        return PoWER(_config(PoWERConfig, name, config))
-    if name == "cmaes":
-        from agents.cmaes import CMAES, CMAESConfig
+    ``episodic``: a per-target searcher (throws to the first hit) rather than a policy trained
+    across targets. ``tune``: the one setting the protocol tunes, with its search range
+    (log-uniform)."""
 
-        return CMAES(_config(CMAESConfig, name, config))
-    if name in ("ppo", "sac", "td3", "a2c"):
+    factory: Callable[..., Agent]
+    episodic: bool = True
+    tune: tuple[str, float, float] = ("sigma", 0.05, 3.0)
+
+
+def _builtin(name: str) -> Callable[..., Agent]:
+    def factory(**config: Any) -> Agent:
+        if name == "power":
+            from agents.power import PoWER, PoWERConfig
+
+            return PoWER(_config(PoWERConfig, name, config))
+        if name == "cmaes":
+            from agents.cmaes import CMAES, CMAESConfig
+
+            return CMAES(_config(CMAESConfig, name, config))
         from agents.sb3 import SB3Agent, SB3Config
 
         return SB3Agent(name, _config(SB3Config, name, config))
-    raise ValueError(f"unknown agent {name!r}; choose one of {AGENTS}")
+
+    return factory
+
+
+_REGISTRY: dict[str, AgentSpec] = {n: AgentSpec(_builtin(n)) for n in EPISODIC}
+_REGISTRY.update({n: AgentSpec(_builtin(n), episodic=False, tune=("learning_rate", 1e-4, 1e-2)) for n in SB3})
+_entry_points_loaded = False
+
+
+def register(
+    name: str,
+    factory: Callable[..., Agent],
+    *,
+    episodic: bool = True,
+    tune: tuple[str, float, float] = ("sigma", 0.05, 3.0),
+    replace: bool = False,
+) -> None:
+    """Make ``factory(**settings)`` available as agent ``name`` to :func:`make`, ``talos-throw
+    learn --agent`` and ``bench agents-x-spaces --agents``. ``tune`` names the setting the
+    protocol tunes and its range; the factory must accept it as a keyword."""
+    if not isinstance(name, str) or not name or any(c in name for c in ", "):
+        raise ValueError(f"agent name must be a non-empty string without commas or spaces, got {name!r}")
+    if not callable(factory):
+        raise ValueError(f"factory for agent {name!r} must be callable, got {factory!r}")
+    setting, low, high = tune
+    if not 0 < low < high:
+        raise ValueError(f"tune range of agent {name!r} must satisfy 0 < low < high, got {tune}")
+    if name in _REGISTRY and not replace:
+        raise ValueError(f"agent {name!r} is already registered (pass replace=True to override)")
+    _REGISTRY[name] = AgentSpec(factory, episodic, (str(setting), float(low), float(high)))
+
+
+def _load_entry_points() -> None:
+    global _entry_points_loaded
+    if _entry_points_loaded:
+        return
+    _entry_points_loaded = True
+    from importlib.metadata import entry_points
+
+    for ep in entry_points(group=ENTRY_POINT_GROUP):
+        if ep.name in _REGISTRY:
+            continue
+        loaded = ep.load()
+        if isinstance(loaded, AgentSpec):
+            _REGISTRY[ep.name] = loaded
+        else:
+            register(ep.name, loaded)
+
+
+def names() -> tuple[str, ...]:
+    """Every agent name: the built-in ones, registered ones and installed entry points."""
+    _load_entry_points()
+    return tuple(_REGISTRY)
+
+
+def spec(name: str) -> AgentSpec:
+    _load_entry_points()
+    if name not in _REGISTRY:
+        raise ValueError(f"unknown agent {name!r}; choose one of {tuple(_REGISTRY)}")
+    return _REGISTRY[name]
+
+
+def is_episodic(name: str) -> bool:
+    return spec(name).episodic
+
+
+def make(name: str, **config: Any) -> Agent:
+    """Build an agent by name; keyword arguments are its settings (fields of its config)."""
+    return spec(name).factory(**config)
 
 
 def _config(cls, name: str, values: dict[str, Any]):
@@ -42,4 +132,16 @@ def _config(cls, name: str, values: dict[str, Any]):
     return cls(**values)
 
 
-__all__ = ["AGENTS", "EPISODIC", "Agent", "History", "make"]
+__all__ = [
+    "AGENTS",
+    "ENTRY_POINT_GROUP",
+    "EPISODIC",
+    "Agent",
+    "AgentSpec",
+    "History",
+    "is_episodic",
+    "make",
+    "names",
+    "register",
+    "spec",
+]

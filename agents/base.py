@@ -70,6 +70,7 @@ class Agent(Protocol):
         target: Any = None,
         initial: np.ndarray | None = None,
         progress=None,
+        scale: np.ndarray | None = None,
     ) -> History: ...
 
 
@@ -77,6 +78,18 @@ def check_budget(budget: int) -> int:
     if int(budget) != budget or budget < 1:
         raise ValueError(f"budget must be a positive integer number of throws, got {budget!r}")
     return int(budget)
+
+
+def exploration_unit(space: gym.spaces.Box, scale: np.ndarray | None) -> np.ndarray:
+    """The per-dimension unit of exploration: ``scale`` (set by the caller from data, in action
+    units) or, when none is given, the box width (a fallback for spaces without data)."""
+    span = (space.high - space.low).astype(float)
+    if scale is None:
+        return span
+    unit = np.broadcast_to(np.asarray(scale, dtype=float), span.shape).copy()
+    if not np.all(np.isfinite(unit)) or np.any(unit <= 0):
+        raise ValueError(f"exploration scale must be positive and finite per dimension, got {scale}")
+    return unit
 
 
 def check_box(env: gym.Env) -> gym.spaces.Box:
@@ -93,10 +106,19 @@ class EpisodicSearcher:
 
     :meth:`run` throws at one fixed target until the first hit or the budget, with
     ``reset(options={"target": target})`` before every throw when a target is given.
+    ``scale`` is the exploration unit per action dimension (the caller's, from data); the
+    agent's own ``sigma`` multiplies it. Without one the box width is the unit.
     """
 
-    def start(self, space: gym.spaces.Box, initial: np.ndarray | None, seed: int) -> None:
+    def start(
+        self, space: gym.spaces.Box, initial: np.ndarray | None, seed: int, scale: np.ndarray | None = None
+    ) -> None:
         raise NotImplementedError
+
+    @property
+    def clip_fraction(self) -> float | None:
+        """Fraction of iterations at which the adapted exploration sat at a clip (None: no clip)."""
+        return None
 
     def ask(self) -> np.ndarray:
         raise NotImplementedError
@@ -117,10 +139,11 @@ class EpisodicSearcher:
         initial: np.ndarray | None = None,
         progress=None,
         stop_at_hit: bool = True,
+        scale: np.ndarray | None = None,
     ) -> History:
         budget = check_budget(budget)
         space = check_box(env)
-        self.start(space, initial, seed)
+        self.start(space, initial, seed, scale)
         history = History()
         options = None if target is None else {"target": tuple(np.asarray(target, dtype=float))}
         env.reset(seed=seed, options=options)
@@ -136,4 +159,5 @@ class EpisodicSearcher:
             if terminated or truncated:
                 env.reset(options=options)
         history.extra["final_mean"] = self.mean.tolist()
+        history.extra["variance_clip_fraction"] = self.clip_fraction
         return history

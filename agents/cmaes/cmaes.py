@@ -8,15 +8,16 @@ from dataclasses import dataclass
 import gymnasium as gym
 import numpy as np
 
-from agents.base import EpisodicSearcher
+from agents.base import EpisodicSearcher, exploration_unit
 
 
 @dataclass(frozen=True)
 class CMAESConfig:
     """CMA-ES hyperparameters."""
 
-    sigma: float = 0.2
-    """Initial step size as a fraction of the action range."""
+    sigma: float = 0.5
+    """Initial step size (sigma0) in units of the caller's ``scale`` per dimension (the box width
+    without one); the benchmarks tune it per space with Optuna."""
     popsize: int | None = None
     """Throws per generation; default ``4 + 3 ln(d)`` (cma's)."""
 
@@ -33,20 +34,23 @@ class CMAES(EpisodicSearcher):
     def __init__(self, config: CMAESConfig | None = None) -> None:
         self.config = config or CMAESConfig()
 
-    def start(self, space: gym.spaces.Box, initial: np.ndarray | None, seed: int) -> None:
+    def start(
+        self, space: gym.spaces.Box, initial: np.ndarray | None, seed: int, scale: np.ndarray | None = None
+    ) -> None:
         import cma
 
         self.low, self.high = space.low.astype(float), space.high.astype(float)
-        self.span = self.high - self.low
+        self.span = exploration_unit(space, scale)  # the unit of the normalised coordinates
         x0 = 0.5 * (self.low + self.high) if initial is None else np.asarray(initial, dtype=float)
         if x0.shape != self.span.shape or not np.all(np.isfinite(x0)):
             raise ValueError(f"initial parameters must be finite with shape {self.span.shape}")
-        # Search in coordinates normalised by the action range: one sigma fits all dimensions.
-        opts = {"seed": int(seed) + 1, "bounds": [0.0, 1.0], "verbose": -9}
+        # Search in coordinates normalised by the exploration unit: one sigma fits all dimensions.
+        upper = ((self.high - self.low) / self.span).tolist()
+        opts = {"seed": int(seed) + 1, "bounds": [0.0, upper], "verbose": -9}
         if self.config.popsize:
             opts["popsize"] = self.config.popsize
         self.es = cma.CMAEvolutionStrategy(
-            np.clip((x0 - self.low) / self.span, 0, 1), self.config.sigma, opts
+            np.clip((x0 - self.low) / self.span, 0, upper), self.config.sigma, opts
         )
         self._pending: list[np.ndarray] = []
         self._asked: list[np.ndarray] = []

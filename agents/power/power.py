@@ -1,15 +1,20 @@
 """PoWER: reward-weighted policy learning with importance sampling (Kober & Peters), as the
 paper uses it per target (section 4.2).
 
-Each iteration executes one throw ``theta_k = mean + sigma * eps`` (exploration constant
+Each iteration executes one throw ``theta_k = mean + sigma_k * eps`` (exploration constant
 within the throw). Rewards are made positive, ``R = exp(c * reward)`` (``= exp(-c e)`` for the
 throwing envs, whose reward is minus the landing error). The importance-sampling memory is
 the ``n_best`` best throws so far; the mean moves to their reward-weighted average,
 ``mean <- mean + sum_j W_j (theta_j - mean) R_j / sum_j W_j R_j`` with ``W_j = 1 / sigma_j^2``
 (per dimension, the exploration each was drawn with). The exploration is then adapted from
-the best ``n_variance`` throws, ``sigma^2 = sum_j R_j (theta_j - mean)^2 / sum_j R_j``, clipped
-to ``[sigma_min, sigma_max]`` times the initial variance, which itself decays by ``decay^2``
-per iteration (so the search can settle finer than the initial clip allows).
+the best ``n_variance`` throws, ``sigma^2 = sum_j R_j (theta_j - mean)^2 / sum_j R_j``, as in
+Kober & Peters. The initial exploration is ``sigma * unit`` per dimension, where ``unit`` is
+the ``scale`` the caller passes (the spread of training throws in the space's coordinates;
+the box width without one). The adapted variance is clipped above at ``sigma_max`` times the
+initial variance; a lower clip (``sigma_min``) and a decaying reference (``decay``) are
+options, off by default, because together they collapsed the search to a fixed-step random
+search by the third throw. ``History.extra["variance_clip_fraction"]`` reports how often the
+variance sat at a clip.
 """
 
 from __future__ import annotations
@@ -19,30 +24,32 @@ from dataclasses import dataclass
 import gymnasium as gym
 import numpy as np
 
-from agents.base import EpisodicSearcher
+from agents.base import EpisodicSearcher, exploration_unit
+
+#: Relative floor that keeps the variance positive (a numerical guard, counted as a clip).
+_TINY = 1e-12
 
 
 @dataclass(frozen=True)
 class PoWERConfig:
     """PoWER's hyperparameters, with the reasons for their defaults."""
 
-    sigma: float = 0.3
-    """Initial exploration standard deviation as a fraction of each action dimension's range.
-    Swept over 0.05 to 0.4 on 10 random targets from the default throw (budget 60): 0.3 hit in
-    7.5 throws on average in the CDMP space and 3.6 in the AE latent space (0.4: 6.3 and 3.7),
-    0.05 to 0.1 were 3 to 8 times slower. 0.3 keeps more throws valid than 0.4."""
+    sigma: float = 0.5
+    """Initial exploration standard deviation, in units of the caller's ``scale`` per dimension
+    (the benchmarks tune it per space with Optuna; see docs/agents.md)."""
     reward_scale: float = 10.0
     """``c`` in ``R = exp(c * reward)``: 10 /m makes a 10 cm better throw weigh e = 2.7 times more."""
     n_best: int = 10
     """Importance-sampling memory for the mean (Kober & Peters' sample code: 10)."""
     n_variance: int = 100
     """Best throws the variance is adapted from (their code: ~100)."""
-    sigma_min: float = 0.1
-    """Lower clip of the adapted variance, relative to the initial variance."""
+    sigma_min: float = 0.0
+    """Lower clip of the adapted variance relative to the (decayed) initial variance; 0 = off."""
     sigma_max: float = 10.0
     """Upper clip of the adapted variance, relative to the initial variance."""
-    decay: float = 0.98
-    """Decay per iteration of the standard deviation that bounds the adapted exploration."""
+    decay: float = 1.0
+    """Decay per iteration of the reference the clips are relative to; 1 = off (the old default
+    0.98 with sigma_min 0.1 pinned the variance to the lower clip from throw 3)."""
     adapt_variance: bool = True
     """Adapt the variance from the memory; otherwise only decay it."""
 
@@ -53,8 +60,8 @@ class PoWERConfig:
             raise ValueError("n_best and n_variance must be >= 1")
         if not 0 < self.decay <= 1:
             raise ValueError(f"decay must be in (0, 1], got {self.decay}")
-        if not 0 < self.sigma_min <= 1 <= self.sigma_max:
-            raise ValueError("need 0 < sigma_min <= 1 <= sigma_max")
+        if not 0 <= self.sigma_min <= 1 <= self.sigma_max:
+            raise ValueError("need 0 <= sigma_min <= 1 <= sigma_max")
 
 
 class PoWER(EpisodicSearcher):
@@ -63,24 +70,31 @@ class PoWER(EpisodicSearcher):
     def __init__(self, config: PoWERConfig | None = None) -> None:
         self.config = config or PoWERConfig()
 
-    def start(self, space: gym.spaces.Box, initial: np.ndarray | None, seed: int) -> None:
+    def start(
+        self, space: gym.spaces.Box, initial: np.ndarray | None, seed: int, scale: np.ndarray | None = None
+    ) -> None:
         self.low, self.high = space.low.astype(float), space.high.astype(float)
-        span = self.high - self.low
+        unit = exploration_unit(space, scale)
         self._mean = (
             0.5 * (self.low + self.high) if initial is None else np.asarray(initial, dtype=float)
         ).copy()
-        if self._mean.shape != span.shape or not np.all(np.isfinite(self._mean)):
-            raise ValueError(f"initial parameters must be finite with shape {span.shape}")
-        self.var0 = (self.config.sigma * span) ** 2
+        if self._mean.shape != unit.shape or not np.all(np.isfinite(self._mean)):
+            raise ValueError(f"initial parameters must be finite with shape {unit.shape}")
+        self.var0 = (self.config.sigma * unit) ** 2
         self.var = self.var0.copy()
-        self.var_ref = self.var0.copy()  # the initial variance, decayed every iteration
+        self.var_ref = self.var0.copy()  # the reference of the clips, decayed when decay < 1
         self.rng = np.random.default_rng(seed)
         self.memory: list[tuple[float, np.ndarray, np.ndarray]] = []  # (R, theta, var)
         self._first = True
+        self._adapted = self._clipped = 0
 
     @property
     def mean(self) -> np.ndarray:
         return self._mean.copy()
+
+    @property
+    def clip_fraction(self) -> float | None:
+        return self._clipped / self._adapted if self._adapted else None
 
     def ask(self) -> np.ndarray:
         if self._first:  # the first throw is the initial parameters themselves
@@ -108,6 +122,10 @@ class PoWER(EpisodicSearcher):
             var = np.sum(rv * (np.array([m[1] for m in top]) - self._mean) ** 2, axis=0) / max(
                 rv.sum(), 1e-300
             )
-            self.var = np.clip(var, c.sigma_min * self.var_ref, c.sigma_max * self.var_ref)
+            low = np.maximum(c.sigma_min * self.var_ref, _TINY * self.var0)
+            high = c.sigma_max * self.var_ref
+            self.var = np.clip(var, low, high)
+            self._adapted += 1
+            self._clipped += bool(np.any(var <= low) or np.any(var >= high))
         else:
             self.var = self.var_ref.copy()

@@ -89,7 +89,11 @@ class SB3Agent:
         target: Any = None,
         initial: np.ndarray | None = None,
         progress=None,
+        scale: np.ndarray | None = None,
     ) -> History:
+        """``initial`` and ``scale`` are accepted for a common interface and not used: SB3 explores
+        with its policy's own noise in the rescaled [-1, 1] box (its tuned scalar is the
+        learning rate)."""
         import stable_baselines3 as sb3
         import torch
         from stable_baselines3.common.noise import NormalActionNoise
