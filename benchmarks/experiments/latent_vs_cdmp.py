@@ -1,9 +1,14 @@
-"""PoWER in the full CDMP space against PoWER in the AE latent space (paper Figures 6, 7 top).
+"""PoWER in the full CDMP space against PoWER in the AE latent space (paper Figures 6, 7 top),
+on the comparison protocol (``benchmarks.protocol``, docs/results.md).
 
-Random targets over the area, the same initial throw (the default throw) for all, a hit
-within 0.09 m. Reports iterations to the first hit per target and space (mean, std, worst),
-a one-way ANOVA on them (the paper: latent faster, p = 0.0457) and error-versus-iteration
-curves with variance bands.
+Every space starts from the same throw, theta_0 = decode(encode(default throw)) through AE_s
+(which the latent space represents exactly), explores in units of D_AE's spread in its own
+coordinates, and has PoWER's sigma tuned with the same Optuna budget on tuning targets
+disjoint from the evaluation targets. A hit is within 0.09 m; a miss counts as budget + 1.
+A third space, ``tau_fixed`` (the CDMP weights with tau held at theta_0's), shows how much of
+the task is more than the 1-D search along tau. Reports one-way ANOVA (the paper: latent
+faster, p = 0.0457), Mann-Whitney U, IQM with stratified bootstrap CIs, performance profiles,
+valid-throw and variance-clip fractions, error-versus-iteration curves.
 """
 
 from __future__ import annotations
@@ -14,90 +19,110 @@ from pathlib import Path
 
 import numpy as np
 
-from benchmarks.experiments.common import best_so_far, episodic_run, finite, iterations, write_csv
-from benchmarks.sweep import run_sweep
+from benchmarks.experiments.common import (
+    best_so_far,
+    episodic_protocol,
+    finite,
+    make_run_cells,
+    protocol_rows,
+    protocol_summary,
+    run_cell,  # noqa: F401  (the experiment's cell function, for sweeps)
+    space_base,
+    targets,
+    write_csv,
+)
 
 NAME = "latent-vs-cdmp"
+LABELS = ("cdmp", "latent", "tau_fixed")
 
 
 @dataclass(frozen=True)
 class Config:
     n_targets: int = 25
-    """Random targets (the paper: 25)."""
+    """Random evaluation targets (the paper: 25)."""
+    n_seeds: int = 4
+    """Runs per evaluation target (25 x 4 = 100 runs per space)."""
     budget: int = 60
     """Throws per run; a run without a hit counts as budget + 1."""
+    tune_targets: int = 10
+    """Tuning targets (one run each per trial), disjoint from the evaluation targets."""
+    tune_trials: int = 20
+    """Optuna trials per space (the same for every space)."""
+    agent: str = "power"
     seed: int = 0
     env: str = "throwing/TalosThrow-v0"
     codec: str = "AE_s"
     """Latent space: the shipped AE (L = 4) trained on D_s."""
+    scale_data: str = "D_AE"
+    """Database whose spread sets every space's exploration unit."""
 
     @classmethod
     def quick(cls) -> Config:
-        return cls(n_targets=4, budget=25)
+        return cls(n_targets=3, n_seeds=2, budget=20, tune_targets=2, tune_trials=3)
+
+
+def _spaces(config: Config) -> dict[str, dict]:
+    return {
+        "cdmp": {"space": "cdmp", "env": config.env, "codec": None},
+        "latent": {"space": "latent", "env": config.env, "codec": config.codec},
+        "tau_fixed": {"space": "tau-fixed", "env": config.env, "codec": None},
+    }
 
 
 def cells(config: Config) -> list[dict]:
-    from throwing_env.env import TARGET_AREA
+    """The evaluation runs at the agent's default setting (``run`` uses the tuned value)."""
+    import agents
 
-    targets = np.random.default_rng([config.seed, 25]).uniform(
-        TARGET_AREA.low, TARGET_AREA.high, (config.n_targets, 2)
-    )
+    setting = agents.spec(config.agent).tune[0]
+    value = getattr(agents.make(config.agent).config, setting)
     return [
-        {
-            "agent": "power",
-            "space": space,
-            "env": config.env,
-            "target": t.tolist(),
-            "seed": config.seed + i,
-            "budget": config.budget,
-            "init": "default",
-            "codec": config.codec if space == "latent" else None,
-        }
-        for space in ("cdmp", "latent")
-        for i, t in enumerate(targets)
+        c
+        for sp in _spaces(config).values()
+        for c in make_run_cells(
+            space_base(config.agent, sp, _first(config), config.budget, config.scale_data, (1.0, 0.3)),
+            targets(config.seed, 25, config.n_targets),
+            {setting: value},
+            range(config.n_seeds),
+            0,
+            config.seed,
+        )
     ]
 
 
-run_cell = episodic_run
+def _first(config: Config) -> dict:
+    return {"first": "roundtrip", "first_codec": config.codec}
 
 
 def run(config: Config, out: Path, backend: str = "local", workers: int | None = None, progress=None) -> dict:
-    from scipy.stats import f_oneway
-
     start = time.perf_counter()
-    cs = cells(config)
-    results = run_sweep(NAME, cs, run_cell, out, backend, workers, progress)
-    by_space = {
-        s: [r for c, r in zip(cs, results, strict=True) if c["space"] == s] for s in ("cdmp", "latent")
-    }
-    its = {s: iterations(rs, config.budget) for s, rs in by_space.items()}
-    anova = f_oneway(its["cdmp"], its["latent"])
+    runs = episodic_protocol(
+        NAME,
+        config.agent,
+        _spaces(config),
+        _first(config),
+        targets(config.seed, 25, config.n_targets),
+        config.n_seeds,
+        targets(config.seed, 26, config.tune_targets),
+        config.tune_trials,
+        config.budget,
+        config.scale_data,
+        out,
+        backend,
+        workers,
+        progress,
+        config.seed,
+    )
     summary = {
         "config": asdict(config),
-        "iterations_cdmp": its["cdmp"].tolist(),
-        "iterations_latent": its["latent"].tolist(),
-        "anova_p": float(anova.pvalue) if np.isfinite(anova.pvalue) else None,
+        **protocol_summary(runs, config.budget, [("latent", "cdmp"), ("tau_fixed", "cdmp")]),
         "paper": {"anova_p": 0.0457, "finding": "latent faster"},
-        "wall_time_s": time.perf_counter() - start,
     }
-    for s in ("cdmp", "latent"):
-        summary[s] = {
-            "mean": float(its[s].mean()),
-            "std": float(its[s].std(ddof=1)) if len(its[s]) > 1 else 0.0,
-            "worst": float(its[s].max()),
-            "misses": int(np.sum(its[s] > config.budget)),
-        }
-    rows = [
-        {
-            "space": c["space"],
-            "target_d": c["target"][0],
-            "target_h": c["target"][1],
-            "throws_to_hit": r["throws_to_hit"],
-        }
-        for c, r in zip(cs, results, strict=True)
-    ]
-    write_csv(out / f"{NAME}.csv", rows)
-    _plot(out / f"{NAME}.png", by_space, config.budget)
+    write_csv(out / f"{NAME}.csv", protocol_rows(runs))
+    _plot(out / f"{NAME}.png", {k: r["results"] for k, r in runs.items()}, config.budget)
+    from benchmarks.tuning import plot_sensitivity
+
+    plot_sensitivity(out / f"{NAME}-tuning.png", summary["tuned"], config.budget, f"{NAME}: {config.agent}")
+    summary["wall_time_s"] = time.perf_counter() - start
     from throwing_env.io import write_json_atomic
 
     write_json_atomic(out / f"{NAME}.json", finite(summary))
@@ -110,7 +135,7 @@ def _plot(path: Path, by_space: dict[str, list[dict]], budget: int) -> None:
     plt = pyplot()
     fig, ax = plt.subplots(figsize=(7, 4))
     x = np.arange(1, budget + 1)
-    for space, color in (("cdmp", "tab:orange"), ("latent", "tab:blue")):
+    for space, color in (("cdmp", "tab:orange"), ("latent", "tab:blue"), ("tau_fixed", "tab:gray")):
         curves = np.array([best_so_far(r["errors"], budget) for r in by_space[space]])
         curves = np.where(np.isfinite(curves), curves, np.nan)
         mean, std = np.nanmean(curves, axis=0), np.nanstd(curves, axis=0)

@@ -1,0 +1,95 @@
+"""Equal-budget tuning of each (agent, space)'s one scalar with Optuna (optional extra ``tune``).
+
+Every (agent, space) gets the same number of trials; a trial runs the agent with one value of
+its scalar on the tuning targets (disjoint from the evaluation targets) and scores the mean
+throws to the first hit (a miss counts as budget + 1). The trials' runs are sweep cells
+(cached per cell), the study lives in ``out/tuning.db`` (SQLite): a rerun resumes both. The
+sensitivity curve (score against the scalar, every trial) is returned for the report.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+
+def _optuna():
+    try:
+        import optuna
+    except ImportError as error:
+        raise ImportError("tuning needs optuna: pip install 'talos-throwing[tune]'") from error
+    optuna.logging.set_verbosity(optuna.logging.WARNING)
+    return optuna
+
+
+def tune(
+    study_name: str,
+    setting: str,
+    low: float,
+    high: float,
+    score: Callable[[float], float],
+    out: Path,
+    n_trials: int,
+    seed: int = 0,
+    identity: dict[str, Any] | None = None,
+) -> dict[str, Any]:
+    """Minimise ``score(value)`` over ``value`` log-uniform in ``[low, high]`` in ``n_trials``
+    trials (TPE after a random first half); resumes the study ``study_name`` + a hash of
+    ``identity`` (what makes the study: the same cells, the same range)."""
+    optuna = _optuna()
+    key = json.dumps({"setting": setting, "low": low, "high": high, **(identity or {})}, sort_keys=True)
+    name = f"{study_name}-{hashlib.sha256(key.encode()).hexdigest()[:12]}"
+    out.mkdir(parents=True, exist_ok=True)
+    sampler = optuna.samplers.TPESampler(seed=seed, n_startup_trials=max(1, n_trials // 2))
+    study = optuna.create_study(
+        study_name=name,
+        storage=f"sqlite:///{(out / 'tuning.db').resolve()}",
+        sampler=sampler,
+        direction="minimize",
+        load_if_exists=True,
+    )
+    done = [t for t in study.trials if t.state == optuna.trial.TrialState.COMPLETE]
+    if len(done) < n_trials:
+        study.optimize(
+            lambda trial: score(trial.suggest_float(setting, low, high, log=True)),
+            n_trials=n_trials - len(done),
+        )
+    done = sorted(
+        (t for t in study.trials if t.state == optuna.trial.TrialState.COMPLETE), key=lambda t: t.number
+    )[:n_trials]
+    best = min(done, key=lambda t: (t.value, t.number))
+    curve = sorted((float(t.params[setting]), float(t.value)) for t in done)
+    return {
+        "setting": setting,
+        "value": float(best.params[setting]),
+        "score": float(best.value),
+        "n_trials": len(done),
+        "range": [low, high],
+        "sensitivity": {"value": [c[0] for c in curve], "mean_throws_to_hit": [c[1] for c in curve]},
+        "study": name,
+    }
+
+
+def plot_sensitivity(path: Path, tuned: dict[str, dict[str, Any]], budget: int, title: str = "") -> Path:
+    """Score against the tuned scalar, one curve per space (or agent/space), the chosen values marked."""
+    from benchmarks.plots import pyplot, save_figure
+
+    plt = pyplot()
+    fig, ax = plt.subplots(figsize=(6, 4))
+    for label, t in tuned.items():
+        x, y = np.array(t["sensitivity"]["value"]), np.array(t["sensitivity"]["mean_throws_to_hit"])
+        (line,) = ax.plot(x, y, "o-", label=f"{label} ({t['setting']} = {t['value']:.3g})")
+        ax.plot([t["value"]], [t["score"]], "*", ms=14, color=line.get_color())
+    ax.axhline(budget + 1, color="r", ls=":", label="no hit (budget + 1)")
+    ax.set_xscale("log")
+    ax.set_xlabel("tuned scalar (exploration in units of the data's spread)")
+    ax.set_ylabel("mean throws to the first hit, tuning targets")
+    ax.set_title(title or "sensitivity of the tuning")
+    ax.legend(fontsize=8)
+    save_figure(fig, path)
+    return path
