@@ -1,9 +1,13 @@
 """PoWER in the latent spaces of AE_s (trained on the simulated database D_s) and AE_g
-(trained on the generalised database D_g) on the reality-gap env (paper Figures 7 bottom, 9).
+(trained on the generalised database D_g) on the reality-gap env (paper Figures 7 bottom, 9),
+on the comparison protocol (``benchmarks.protocol``, docs/results.md).
 
-Both start from the same GPR throw, the simulation's (GPR of D_AE), which misses on the
-"real" env and so leaves something to learn. The paper's 3 targets x 3 runs, plus a larger
-run (``n_targets`` random targets x ``n_seeds``) with a one-way ANOVA on iterations to hit.
+Both start from the same throw, the simulation's GPR throw for the target (GPR of D_AE),
+executed as throw 1 in both spaces (it misses on the "real" env, so something is left to
+learn); the search then starts from each codec's encoding of it. Exploration is in units of
+D_s's spread in each latent space; PoWER's sigma is tuned per space with the same Optuna
+budget on disjoint tuning targets. ``n_targets`` random targets x ``n_seeds`` runs, plus the
+paper's 3 targets x ``paper_runs`` with the tuned values.
 """
 
 from __future__ import annotations
@@ -14,113 +18,117 @@ from pathlib import Path
 
 import numpy as np
 
-from benchmarks.experiments.common import episodic_run, finite, iterations, write_csv
+from benchmarks.experiments.common import (
+    episodic_protocol,
+    finite,
+    iterations,
+    make_run_cells,
+    protocol_rows,
+    protocol_summary,
+    run_cell,
+    space_base,
+    targets,
+    write_csv,
+)
 from benchmarks.sweep import run_sweep
 
 NAME = "sim-vs-generalised"
 GAP = "throwing/TalosThrowRealityGap-v0"
+FIRST = {"first": "gpr", "first_codec": None}
 
 
 @dataclass(frozen=True)
 class Config:
     paper_runs: int = 3
-    """Runs per paper target (the paper: 3 targets x 3 runs)."""
-    n_targets: int = 50
-    """Random targets of the larger run."""
+    """Runs per paper target (the paper: 3 targets x 3 runs), with the tuned values."""
+    n_targets: int = 25
+    """Random evaluation targets."""
     n_seeds: int = 4
-    """Runs per random target (50 x 4 = 200 runs per latent space)."""
+    """Runs per random target (25 x 4 = 100 runs per latent space)."""
     budget: int = 60
+    tune_targets: int = 10
+    tune_trials: int = 20
+    agent: str = "power"
     seed: int = 0
+    scale_data: str = "D_s"
+    """Database whose spread sets both spaces' exploration unit (the same throws for both)."""
 
     @classmethod
     def quick(cls) -> Config:
-        return cls(paper_runs=1, n_targets=2, n_seeds=1, budget=20)
+        return cls(paper_runs=1, n_targets=3, n_seeds=2, budget=20, tune_targets=2, tune_trials=3)
+
+
+SPACES = {
+    "ae_s": {"space": "latent", "env": GAP, "codec": "AE_s"},
+    "ae_g": {"space": "latent", "env": GAP, "codec": "AE_g"},
+}
 
 
 def cells(config: Config) -> list[dict]:
-    from latent_wrappers.databases import RL_QUERIES
-    from throwing_env.env import TARGET_AREA
+    """The evaluation runs at the agent's default setting (``run`` uses the tuned value)."""
+    import agents
 
-    random_targets = np.random.default_rng([config.seed, 9]).uniform(
-        TARGET_AREA.low, TARGET_AREA.high, (config.n_targets, 2)
-    )
-    runs = [("paper", t, s) for t in RL_QUERIES for s in range(config.paper_runs)]
-    runs += [("large", t, s) for t in random_targets for s in range(config.n_seeds)]
+    setting = agents.spec(config.agent).tune[0]
+    value = getattr(agents.make(config.agent).config, setting)
     return [
-        {
-            "agent": "power",
-            "space": "latent",
-            "codec": codec,
-            "env": GAP,
-            "init_env": "throwing/TalosThrow-v0",
-            "target": np.asarray(t).tolist(),
-            "seed": config.seed + 100 * s + i,
-            "budget": config.budget,
-            "init": "gpr",
-            "set": which,
-        }
-        for codec in ("AE_s", "AE_g")
-        for i, (which, t, s) in enumerate(runs)
+        c
+        for sp in SPACES.values()
+        for c in make_run_cells(
+            space_base(config.agent, sp, FIRST, config.budget, config.scale_data, (1.0, 0.3)),
+            targets(config.seed, 9, config.n_targets),
+            {setting: value},
+            range(config.n_seeds),
+            0,
+            config.seed,
+        )
     ]
 
 
-run_cell = episodic_run
-
-
 def run(config: Config, out: Path, backend: str = "local", workers: int | None = None, progress=None) -> dict:
-    from scipy.stats import f_oneway
+    from latent_wrappers.databases import RL_QUERIES
 
     start = time.perf_counter()
-    cs = cells(config)
-    results = run_sweep(NAME, cs, run_cell, out, backend, workers, progress)
-
-    def its(codec: str, which: str | None = None) -> np.ndarray:
-        rs = [
-            r
-            for c, r in zip(cs, results, strict=True)
-            if c["codec"] == codec and (which is None or c["set"] == which)
-        ]
-        return iterations(rs, config.budget)
-
-    summary: dict = {"config": asdict(config), "wall_time_s": None}
-    for which, key in (("paper", "paper_targets"), ("large", "large_run")):
-        a, b = its("AE_s", which), its("AE_g", which)
-        p = f_oneway(a, b).pvalue if len(a) > 1 and len(b) > 1 and (a.std() + b.std()) > 0 else float("nan")
-        summary[key] = {
-            "iterations_ae_s": a.tolist(),
-            "iterations_ae_g": b.tolist(),
-            "mean_ae_s": float(a.mean()),
-            "mean_ae_g": float(b.mean()),
-            "anova_p": p,
-        }
-    a, b = its("AE_s"), its("AE_g")
-    p = f_oneway(a, b).pvalue if (a.std() + b.std()) > 0 else float("nan")
-    summary.update(
-        {
-            "iterations_ae_s": a.tolist(),
-            "iterations_ae_g": b.tolist(),
-            "anova_p": p,
-            "first_throw_hits_ae_s": float(np.mean(a == 1)),
-            "first_throw_hits_ae_g": float(np.mean(b == 1)),
-            "paper_reference": {"finding": "AE_g faster than AE_s on the real robot"},
-        }
+    runs = episodic_protocol(
+        NAME,
+        config.agent,
+        SPACES,
+        FIRST,
+        targets(config.seed, 9, config.n_targets),
+        config.n_seeds,
+        targets(config.seed, 10, config.tune_targets),
+        config.tune_trials,
+        config.budget,
+        config.scale_data,
+        out,
+        backend,
+        workers,
+        progress,
+        config.seed,
     )
+    summary = {
+        "config": asdict(config),
+        **protocol_summary(runs, config.budget, [("ae_g", "ae_s")]),
+        "paper_reference": {"finding": "AE_g faster than AE_s on the real robot"},
+    }
+    for label, r in runs.items():
+        summary[f"first_throw_hits_{label}"] = float(np.mean(r["iterations"] == 1))
+    # The paper's three targets, with the tuned values (not used for tuning).
+    paper = {}
+    for label, r in runs.items():
+        base = {k: v for k, v in r["cells"][0].items() if k not in ("target", "seed", "settings")}
+        cs = make_run_cells(base, RL_QUERIES, r["cells"][0]["settings"], range(config.paper_runs), 2, config.seed)
+        paper[label] = iterations(run_sweep(NAME, cs, run_cell, out, backend, workers), config.budget)
+    summary["paper_targets"] = {
+        "targets": RL_QUERIES.tolist(),
+        **{f"iterations_{k}": v.tolist() for k, v in paper.items()},
+        **{f"mean_{k}": float(v.mean()) for k, v in paper.items()},
+    }
+    write_csv(out / f"{NAME}.csv", protocol_rows(runs))
+    _plot(out / f"{NAME}.png", runs["ae_s"]["iterations"].ravel(), runs["ae_g"]["iterations"].ravel(), config.budget)
+    from benchmarks.tuning import plot_sensitivity
+
+    plot_sensitivity(out / f"{NAME}-tuning.png", summary["tuned"], config.budget, f"{NAME}: {config.agent}")
     summary["wall_time_s"] = time.perf_counter() - start
-    write_csv(
-        out / f"{NAME}.csv",
-        [
-            {
-                "codec": c["codec"],
-                "set": c["set"],
-                "target_d": c["target"][0],
-                "target_h": c["target"][1],
-                "seed": c["seed"],
-                "throws_to_hit": r["throws_to_hit"],
-            }
-            for c, r in zip(cs, results, strict=True)
-        ],
-    )
-    _plot(out / f"{NAME}.png", a, b, config.budget)
     from throwing_env.io import write_json_atomic
 
     write_json_atomic(out / f"{NAME}.json", finite(summary))
