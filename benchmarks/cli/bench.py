@@ -46,6 +46,13 @@ def register(subparsers: argparse._SubParsersAction) -> None:
             help="local: joblib on this machine; ray: tasks on a Ray cluster (RAY_ADDRESS)",
         )
         sub.add_argument("--out", type=Path, default=None, help=f"results folder (default results/{name})")
+        if name == "agents-x-spaces":
+            sub.add_argument(
+                "--agents",
+                default=None,
+                help="comma-separated agent names (built-in, agents.register()ed or installed "
+                "through the talos_throwing.agents entry points); default: the config's",
+            )
         sub.set_defaults(handler=_run_experiment, experiment=name)
 
 
@@ -56,6 +63,8 @@ def _run_experiment(args: argparse.Namespace) -> int:
 
     module = importlib.import_module(EXPERIMENTS[args.experiment])
     config = module.Config.quick() if args.quick else module.Config()
+    if getattr(args, "agents", None):
+        config = config.with_agents(tuple(a.strip() for a in args.agents.split(",") if a.strip()))
     out = args.out or Path("results") / args.experiment
     out.mkdir(parents=True, exist_ok=True)
     total = len(module.cells(config)) if hasattr(module, "cells") else None

@@ -1,10 +1,19 @@
-"""Agents x action spaces: PoWER and CMA-ES (throws to a hit per target) and SB3 PPO, SAC,
-TD3 (hit rate of the trained policy over a target grid) across the CDMP, AE latent, PCA
-latent and GPR residual spaces, with 95 % confidence intervals (bootstrap for means, Wilson
-for rates)."""
+"""Agents x action spaces on the comparison protocol (``benchmarks.protocol``): per-target
+searchers (PoWER, CMA-ES and any registered episodic agent: throws to a hit per target) and
+SB3 PPO, SAC, TD3 (hit rate of the trained policy over a target grid) across the CDMP, AE
+latent, PCA latent and GPR residual spaces.
+
+Every (agent, space) gets its one scalar tuned with the same Optuna budget (episodic: sigma
+on tuning targets disjoint from the evaluation targets; SB3: the learning rate on a smaller
+stated budget, scored by the grid median error of seeds not used for evaluation). Episodic
+runs start from the same throw theta_0 = decode(encode(default)) through AE_s in every space
+and explore in units of D_AE's spread. IQM with stratified bootstrap CIs (rliable) for
+throws to hit, Wilson intervals for hit rates.
+"""
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -12,82 +21,94 @@ from typing import Any
 
 import numpy as np
 
-from benchmarks.experiments.common import bootstrap_ci, episodic_run, finite, iterations, wilson_ci, write_csv
+from benchmarks.experiments.common import (
+    episodic_protocol,
+    finite,
+    protocol_rows,
+    protocol_summary,
+    targets,
+    wilson_ci,
+    write_csv,
+)
 from benchmarks.spaces import SPACES
 from benchmarks.sweep import run_sweep
 
 NAME = "agents-x-spaces"
+FIRST = {"first": "roundtrip", "first_codec": "AE_s"}
 
 
 @dataclass(frozen=True)
 class Config:
-    episodic_agents: tuple[str, ...] = ("power", "cmaes")
-    sb3_agents: tuple[str, ...] = ("ppo", "sac", "td3")
+    agents: tuple[str, ...] = ("power", "cmaes", "ppo", "sac", "td3")
+    """Any names ``agents.names()`` knows (registered and entry-point agents included)."""
     spaces: tuple[str, ...] = SPACES
-    n_targets: int = 10
+    n_targets: int = 25
+    n_seeds: int = 4
     budget: int = 60
     """Throws per episodic run."""
+    tune_targets: int = 10
+    tune_trials: int = 20
+    """Optuna trials per (episodic agent, space)."""
     sb3_budget: int = 2000
     """Training throws per SB3 run."""
-    sb3_seeds: int = 1
+    sb3_seeds: int = 3
+    sb3_tune_trials: int = 6
+    """Optuna trials per (SB3 agent, space): a smaller budget (each trial trains a policy)."""
     seed: int = 0
     env: str = "throwing/TalosThrow-v0"
-    init: str = "default"
-    """Episodic agents start from the default throw (the residual space from the GPR throw)."""
+    scale_data: str = "D_AE"
     extra: dict[str, Any] = field(default_factory=dict)
 
     @classmethod
     def quick(cls) -> Config:
         return cls(
-            sb3_agents=("ppo", "sac"), n_targets=2, budget=12, sb3_budget=64, spaces=("cdmp", "latent")
+            agents=("power", "cmaes", "ppo"),
+            spaces=("cdmp", "latent"),
+            n_targets=2,
+            n_seeds=2,
+            budget=12,
+            tune_targets=2,
+            tune_trials=2,
+            sb3_budget=64,
+            sb3_seeds=1,
+            sb3_tune_trials=2,
         )
 
+    def with_agents(self, names: tuple[str, ...]) -> Config:
+        return dataclasses.replace(self, agents=tuple(names))
 
-def cells(config: Config) -> list[dict]:
-    from throwing_env.env import TARGET_AREA
 
-    targets = np.random.default_rng([config.seed, 3]).uniform(
-        TARGET_AREA.low, TARGET_AREA.high, (config.n_targets, 2)
-    )
-    out = [
-        {
-            "kind": "episodic",
-            "agent": a,
-            "space": s,
-            "env": config.env,
-            "target": t.tolist(),
-            "seed": config.seed + i,
-            "budget": config.budget,
-            "init": config.init,
-        }
-        for a in config.episodic_agents
-        for s in config.spaces
-        for i, t in enumerate(targets)
-    ]
-    out += [
-        {
-            "kind": "sb3",
-            "agent": a,
-            "space": s,
-            "env": config.env,
-            "seed": config.seed + k,
-            "budget": config.sb3_budget,
-        }
-        for a in config.sb3_agents
-        for s in config.spaces
-        for k in range(config.sb3_seeds)
-    ]
-    return out
+def _check(config: Config) -> None:
+    import agents
+
+    known = agents.names()
+    unknown = [a for a in config.agents if a not in known]
+    if unknown:
+        raise ValueError(f"unknown agent(s) {unknown}; known: {known}")
+
+
+def sb3_cell(agent: str, space: str, config: Config, seed: int, settings: dict) -> dict:
+    return {
+        "kind": "sb3",
+        "agent": agent,
+        "space": space,
+        "env": config.env,
+        "seed": seed,
+        "budget": config.sb3_budget,
+        "settings": settings,
+    }
 
 
 def run_cell(cell: dict) -> dict:
-    if cell["kind"] == "episodic":
-        return episodic_run(cell)
+    if cell.get("kind") != "sb3":
+        from benchmarks.protocol import run_cell as protocol_run
+
+        return protocol_run(cell)
     import agents
     from benchmarks.spaces import make_space
 
     env = make_space(cell["space"], cell["env"])
-    history = agents.make(cell["agent"]).run(env, cell["budget"], seed=cell["seed"])
+    history = agents.make(cell["agent"], **cell.get("settings", {})).run(env, cell["budget"], seed=cell["seed"])
     ev = history.extra["evaluation"]
     return {
         "grid_hit_rate": ev["grid_hit_rate"],
@@ -98,47 +119,133 @@ def run_cell(cell: dict) -> dict:
     }
 
 
+def _sb3(agent: str, space: str, config: Config, out: Path, backend, workers, progress) -> dict:
+    import agents
+    from benchmarks.tuning import tune
+
+    setting, low, high = agents.spec(agent).tune
+
+    def score(value: float) -> float:
+        cells = [sb3_cell(agent, space, config, config.seed + 500, {setting: value})]
+        r = run_sweep(f"{NAME}-tune", cells, run_cell, out, backend, workers)[0]
+        return float(r["grid_median_error_m"]) if np.isfinite(r["grid_median_error_m"]) else 1e3
+
+    tuned = tune(
+        f"{NAME}-{agent}-{space}",
+        setting,
+        low,
+        high,
+        score,
+        out,
+        config.sb3_tune_trials,
+        seed=config.seed,
+        identity={"cell": sb3_cell(agent, space, config, config.seed + 500, {})},
+    )
+    tuned["score_name"] = "grid median error (m), tuning seed"
+    cells = [
+        sb3_cell(agent, space, config, config.seed + k, {setting: tuned["value"]}) for k in range(config.sb3_seeds)
+    ]
+    rs = run_sweep(NAME, cells, run_cell, out, backend, workers, progress)
+    hits, n = sum(r["grid_hits"] for r in rs), sum(r["grid_n"] for r in rs)
+    lo, hi = wilson_ci(hits, n)
+    return {
+        "hit_rate": hits / n,
+        "ci95": [lo, hi],
+        "median_error_m": float(np.median([r["grid_median_error_m"] for r in rs])),
+        "tuned": tuned,
+    }
+
+
+def cells(config: Config) -> list[dict]:
+    """The SB3 evaluation cells at default settings (the episodic ones depend on tuning)."""
+    import agents
+
+    return [
+        sb3_cell(a, s, config, config.seed + k, {})
+        for a in config.agents
+        if not agents.is_episodic(a)
+        for s in config.spaces
+        for k in range(config.sb3_seeds)
+    ]
+
+
 def run(config: Config, out: Path, backend: str = "local", workers: int | None = None, progress=None) -> dict:
+    import agents
+
+    _check(config)
     start = time.perf_counter()
-    cs = cells(config)
-    results = run_sweep(NAME, cs, run_cell, out, backend, workers, progress)
     table: dict[str, dict[str, Any]] = {}
-    rows = []
-    for agent in config.episodic_agents + config.sb3_agents:
-        table[agent] = {}
-        for space in config.spaces:
-            rs = [r for c, r in zip(cs, results, strict=True) if c["agent"] == agent and c["space"] == space]
-            if agent in config.episodic_agents:
-                its = iterations(rs, config.budget)
-                lo, hi = bootstrap_ci(its)
-                entry = {
-                    "mean_throws_to_hit": float(its.mean()),
-                    "ci95": [lo, hi],
-                    "worst": float(its.max()),
-                    "misses": int(np.sum(its > config.budget)),
-                    "per_target": its.tolist(),
-                }
-                value = f"{its.mean():.1f} [{lo:.1f}, {hi:.1f}]"
-            else:
-                hits, n = sum(r["grid_hits"] for r in rs), sum(r["grid_n"] for r in rs)
-                lo, hi = wilson_ci(hits, n)
-                entry = {
-                    "hit_rate": hits / n,
-                    "ci95": [lo, hi],
-                    "median_error_m": float(np.median([r["grid_median_error_m"] for r in rs])),
-                }
-                value = f"{hits / n:.2f} [{lo:.2f}, {hi:.2f}]"
-            table[agent][space] = entry
-            rows.append(
-                {
-                    "agent": agent,
-                    "space": space,
-                    "metric": "throws_to_hit" if agent in config.episodic_agents else "hit_rate",
-                    "value_ci95": value,
-                }
+    rows, run_rows = [], []
+    spaces = {s: {"space": s, "env": config.env, "codec": None} for s in config.spaces}
+    for agent in config.agents:
+        if agents.is_episodic(agent):
+            runs = episodic_protocol(
+                NAME,
+                agent,
+                spaces,
+                FIRST,
+                targets(config.seed, 3, config.n_targets),
+                config.n_seeds,
+                targets(config.seed, 4, config.tune_targets),
+                config.tune_trials,
+                config.budget,
+                config.scale_data,
+                out,
+                backend,
+                workers,
+                progress,
+                config.seed,
             )
+            pairs = [(s, config.spaces[0]) for s in config.spaces[1:]] or [(config.spaces[0],) * 2]
+            summary = protocol_summary(runs, config.budget, pairs)
+            table[agent] = {
+                s: {
+                    **summary[s],
+                    "iqm": summary["iqm"][s],
+                    "valid_fraction": summary["valid_fraction"][s],
+                    "variance_clip_fraction": summary["variance_clip_fraction"][s],
+                    "first_throw_error": summary["first_throw_error"][s],
+                    "exploration_scale": summary["exploration_scale"][s],
+                    "tuned": summary["tuned"][s],
+                    "per_run": summary[f"iterations_{s}"],
+                }
+                for s in config.spaces
+            }
+            table[agent]["tests"] = summary["tests"]
+            for s in config.spaces:
+                iqm = summary["iqm"][s]
+                rows.append(
+                    {
+                        "agent": agent,
+                        "space": s,
+                        "metric": "throws_to_hit_iqm",
+                        "value_ci95": f"{iqm['value']:.1f} [{iqm['ci95'][0]:.1f}, {iqm['ci95'][1]:.1f}]",
+                        "tuned": f"{summary['tuned'][s]['setting']}={summary['tuned'][s]['value']:.3g}",
+                    }
+                )
+            run_rows += [dict(r, agent=agent) for r in protocol_rows(runs)]
+        else:
+            table[agent] = {}
+            for s in config.spaces:
+                entry = _sb3(agent, s, config, out, backend, workers, progress)
+                table[agent][s] = entry
+                rows.append(
+                    {
+                        "agent": agent,
+                        "space": s,
+                        "metric": "hit_rate",
+                        "value_ci95": f"{entry['hit_rate']:.2f} [{entry['ci95'][0]:.2f}, {entry['ci95'][1]:.2f}]",
+                        "tuned": f"{entry['tuned']['setting']}={entry['tuned']['value']:.3g}",
+                    }
+                )
     summary = {"config": asdict(config), "table": table, "wall_time_s": time.perf_counter() - start}
     write_csv(out / f"{NAME}.csv", rows)
+    if run_rows:
+        write_csv(out / f"{NAME}-runs.csv", run_rows)
+    from benchmarks.tuning import plot_sensitivity
+
+    tuned = {f"{a}/{s}": table[a][s]["tuned"] for a in config.agents for s in config.spaces}
+    plot_sensitivity(out / f"{NAME}-tuning.png", tuned, config.budget, NAME)
     from throwing_env.io import write_json_atomic
 
     write_json_atomic(out / f"{NAME}.json", finite(summary))
