@@ -9,12 +9,17 @@ from benchmarks.spaces import SPACES, initial_action, make_space
 from tests.toy import QuadraticThrowEnv
 
 
-@pytest.mark.parametrize("name,budget", [("power", 200), ("cmaes", 250)])
-def test_episodic_agents_converge_on_a_quadratic(name, budget):
+# PoWER as Kober & Peters (no floor) settles early on this 6-D quadratic (best 0.1-0.4 from
+# 0.87); the old floored, decaying variance (an option now) converges: tested both ways.
+@pytest.mark.parametrize(
+    "name,budget,settings",
+    [("power", 200, {"sigma": 0.3, "sigma_min": 0.1, "decay": 0.98}), ("cmaes", 250, {"sigma": 0.2})],
+)
+def test_episodic_agents_converge_on_a_quadratic(name, budget, settings):
     env = QuadraticThrowEnv(dim=6, tol=0.1)
     hits = []
     for seed in range(3):
-        history = agents.make(name).run(env, budget, seed=seed, target=(1.5, 0.5))
+        history = agents.make(name, **settings).run(env, budget, seed=seed, target=(1.5, 0.5))
         hits.append(history.throws_to_hit)
         assert history.errors[0] > 0.5  # it had something to learn
     # Stated bound: a 0.1 hit in 6-D (range 4 per axis) from the box centre within the budget.
@@ -80,10 +85,34 @@ def test_bad_configs():
 
 
 def test_ask_tell_outside_gymnasium():
-    power = agents.make("power")
+    power = agents.make("power", sigma=0.3, sigma_min=0.1, decay=0.98)  # the converging option
     space = gym.spaces.Box(-1.0, 1.0, (3,))
     power.start(space, None, seed=0)
     for _ in range(60):
         x = power.ask()
         power.tell(x, -float(np.linalg.norm(x - 0.3)))
     assert np.linalg.norm(power.mean - 0.3) < 0.15
+
+
+def test_power_default_adapts_without_a_clip_and_reports_it():
+    env = QuadraticThrowEnv(dim=6, tol=0.1)
+    default = agents.make("power").run(env, 80, seed=0, target=(1.5, 0.5))
+    assert default.best_error < 0.5 * default.errors[0]  # it learns
+    assert default.extra["variance_clip_fraction"] == 0.0  # no floor, no decay by default
+    floored = agents.make("power", sigma_min=0.5, decay=0.9).run(env, 80, seed=0, target=(1.5, 0.5))
+    assert floored.extra["variance_clip_fraction"] > 0.5  # the option's floor is hit and counted
+
+
+@pytest.mark.parametrize("name", ["power", "cmaes"])
+def test_exploration_follows_the_given_scale(name):
+    env = QuadraticThrowEnv(dim=4)
+    centre = np.zeros(4)
+    spread = {}
+    for unit in (1e-3, 1e-1):
+        h = agents.make(name, sigma=1.0).run(
+            env, 12, seed=1, target=(1.2, 0.4), initial=centre, scale=np.full(4, unit), stop_at_hit=False
+        )
+        spread[unit] = np.std(np.array(h.actions[1:]) - centre)
+    assert 30 < spread[1e-1] / spread[1e-3] < 300  # proportional to the scale, not the box
+    with pytest.raises(ValueError, match="exploration scale"):
+        agents.make(name).run(env, 3, scale=np.zeros(4))

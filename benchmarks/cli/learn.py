@@ -11,7 +11,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser = subparsers.add_parser(
         "learn", help="learn to hit a target with an agent in an action space", description=__doc__
     )
-    parser.add_argument("--agent", default="power", help="power, cmaes, ppo, sac, td3 or a2c (default power)")
+    parser.add_argument(
+        "--agent",
+        default="power",
+        help="power, cmaes, ppo, sac, td3, a2c or any agents.register()ed / entry-point agent (default power)",
+    )
     parser.add_argument("--space", default="latent", help="cdmp, latent, pca or residual (default latent)")
     parser.add_argument(
         "--target",
@@ -29,6 +33,19 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="episodic agents start from the default throw or the GPR throw for the target",
     )
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument(
+        "--tuned",
+        type=float,
+        default=None,
+        metavar="VALUE",
+        help="the agent's tuned scalar (PoWER/CMA-ES sigma in units of the data's spread, SB3 learning "
+        "rate), e.g. the 'tuned' value of a bench result; default: the agent's own default",
+    )
+    parser.add_argument(
+        "--scale-data",
+        default=None,
+        help="database whose spread is the exploration unit (default D_AE; D_s on the reality-gap env)",
+    )
     parser.add_argument(
         "--budget",
         type=int,
@@ -48,8 +65,13 @@ def _run(args: argparse.Namespace) -> int:
     from benchmarks.spaces import initial_action, make_space
     from throwing_env.io import write_json_atomic
 
-    agent = agents.make(args.agent)
-    episodic = args.agent in agents.EPISODIC
+    from benchmarks.protocol import exploration_scale, run_agent
+    from benchmarks.spaces import GAP_ENV
+
+    spec = agents.spec(args.agent)
+    settings = {} if args.tuned is None else {spec.tune[0]: args.tuned}
+    agent = agents.make(args.agent, **settings)
+    episodic = spec.episodic
     budget = args.budget if args.budget is not None else (60 if episodic else 2000)
     if budget < 1:
         raise ValueError(f"--budget must be a positive number of throws, got {budget}")
@@ -63,7 +85,10 @@ def _run(args: argparse.Namespace) -> int:
         bar.set_postfix(error=f"{history.errors[-1]:.3f}", best=f"{history.best_error:.3f}")
 
     initial = initial_action(env, target, args.init, args.env) if episodic else None
-    history = agent.run(env, budget, seed=args.seed, target=target, initial=initial, progress=progress)
+    # The benchmarks' exploration rule: the data's spread in this space's coordinates.
+    scale_data = args.scale_data or ("D_s" if args.env == GAP_ENV else "D_AE")
+    scale = exploration_scale(env, scale_data)
+    history = run_agent(agent, env, budget, args.seed, target, initial, scale, progress)
     bar.close()
     result = {
         "agent": args.agent,
@@ -72,6 +97,9 @@ def _run(args: argparse.Namespace) -> int:
         "target": list(target),
         "seed": args.seed,
         "budget": budget,
+        "settings": settings,
+        "exploration_scale": scale.tolist(),
+        "scale_data": scale_data,
         **history.as_dict(),
     }
     if not episodic:  # SB3: the final error is the trained policy's throw at the target
