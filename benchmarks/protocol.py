@@ -37,7 +37,9 @@ class FixedTauWrapper(gym.ActionWrapper):
         self.keep = keep
         low, high = env.action_space.low, env.action_space.high
         if not low[self.tau_index] <= self.tau <= high[self.tau_index]:
-            raise ValueError(f"tau {tau} is outside the env's bounds [{low[self.tau_index]}, {high[self.tau_index]}]")
+            raise ValueError(
+                f"tau {tau} is outside the env's bounds [{low[self.tau_index]}, {high[self.tau_index]}]"
+            )
         self.action_space = gym.spaces.Box(low[keep], high[keep], dtype=env.action_space.dtype)
 
     def action(self, action):
@@ -137,9 +139,15 @@ def first_throw(kind: str, target, codec: str | None = None) -> np.ndarray:
     raise ValueError(f"first throw must be 'roundtrip', 'default' or 'gpr', got {kind!r}")
 
 
-def initial_in_space(env: gym.Env, theta0: np.ndarray, target) -> np.ndarray:
-    """The space's point for ``theta_0`` (clipped to its box), where the agent's search starts."""
-    x = to_space(env, theta0, np.atleast_2d(np.asarray(target, dtype=float)))[0]
+def initial_in_space(
+    env: gym.Env, theta0: np.ndarray, target, preimage: np.ndarray | None = None
+) -> np.ndarray:
+    """The space's point for ``theta_0`` (clipped to its box), where the agent's search starts.
+    ``preimage``: the throw theta_0 was round-tripped from, whose encoding decodes to theta_0
+    exactly (an AE is not idempotent: encode(theta_0) decodes to a slightly different throw)."""
+    x = to_space(
+        env, theta0 if preimage is None else preimage, np.atleast_2d(np.asarray(target, dtype=float))
+    )[0]
     return np.clip(x, env.action_space.low, env.action_space.high)
 
 
@@ -174,7 +182,13 @@ def run_cell(cell: dict[str, Any]) -> dict[str, Any]:
     w = _action_wrapper(space_env)
     base = space_env if w is None else w.env
     env = SameFirstThrow(space_env, base, theta0)
-    initial = initial_in_space(space_env, theta0, target)
+    same_codec = (
+        cell["first"] == "roundtrip"
+        and cell["space"] == "latent"
+        and cell.get("codec") == cell.get("first_codec")
+    )
+    preimage = first_throw("default", target) if same_codec else None
+    initial = initial_in_space(space_env, theta0, target, preimage)
     history = run_agent(
         agents.make(cell["agent"], **cell.get("settings", {})),
         env,

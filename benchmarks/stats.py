@@ -63,7 +63,10 @@ def iqm_and_profiles(scores: dict[str, np.ndarray], budget: int, reps: int = 200
     profile = {
         "throws": taus.tolist(),
         **{
-            k: {"fraction": profiles[k].tolist(), "ci95": [profile_cis[k][0].tolist(), profile_cis[k][1].tolist()]}
+            k: {
+                "fraction": profiles[k].tolist(),
+                "ci95": [profile_cis[k][0].tolist(), profile_cis[k][1].tolist()],
+            }
             for k in scores
         },
     }

@@ -1,10 +1,12 @@
 """Sweeps (cache, resume, backends) and every experiment's quick mode."""
 
+import importlib
 import json
 import os
 import shutil
 import subprocess
 
+import numpy as np
 import pytest
 
 from benchmarks.experiments import EXPERIMENTS
@@ -39,13 +41,26 @@ def test_sweep_local_backend_in_parallel(tmp_path):
         run_sweep("par", [], square, tmp_path, backend="slurm")
 
 
+PROTOCOL = (
+    "anova_p",
+    "mannwhitney_p",
+    "iqm",
+    "valid_fraction",
+    "first_throw_error",
+    "exploration_scale",
+    "tuned",
+)
 KEYS = {
-    "latent-vs-cdmp": {"iterations_latent", "iterations_cdmp", "anova_p"},
-    "sim-vs-generalised": {"iterations_ae_s", "iterations_ae_g", "anova_p"},
+    "latent-vs-cdmp": {"iterations_latent", "iterations_cdmp", "iterations_tau_fixed"} | set(PROTOCOL),
+    "sim-vs-generalised": {"iterations_ae_s", "iterations_ae_g"} | set(PROTOCOL),
     "agents-x-spaces": {"table"},
     "ae-grid": {"MSE_pos_m", "MSE_phi_rad", "MSE_theta", "plateau"},
     "throughput": {"env", "database_build_s", "codec_training_s_per_network"},
 }
+
+
+def EXPERIMENTS_CONFIG(name):
+    return importlib.import_module(EXPERIMENTS[name]).Config.quick()
 
 
 @pytest.mark.parametrize("name", sorted(EXPERIMENTS))
@@ -60,8 +75,21 @@ def test_quick_experiments_write_results(name, tmp_path):
         assert (tmp_path / f"{name}.csv").exists()
     if name in ("latent-vs-cdmp", "sim-vs-generalised", "ae-grid"):
         assert (tmp_path / f"{name}.png").stat().st_size > 1000
-    if name == "latent-vs-cdmp":
-        assert len(summary["iterations_latent"]) == len(summary["iterations_cdmp"]) == 4
+    if name in ("latent-vs-cdmp", "sim-vs-generalised"):
+        spaces = ("cdmp", "latent", "tau_fixed") if name == "latent-vs-cdmp" else ("ae_s", "ae_g")
+        quick = EXPERIMENTS_CONFIG(name)
+        for s in spaces:
+            assert len(summary[f"iterations_{s}"]) == quick.n_targets * quick.n_seeds
+            lo, hi = summary["iqm"][s]["ci95"]
+            assert lo <= summary["iqm"][s]["value"] <= hi
+            assert 0 <= summary["valid_fraction"][s] <= 1
+            assert summary["tuned"][s]["n_trials"] == quick.tune_trials
+            assert len(summary["tuned"][s]["sensitivity"]["value"]) == quick.tune_trials
+        # the same first throw in every space: equal first-throw errors, run by run
+        firsts = [summary["first_throw_errors"][s] for s in spaces]
+        assert all(f == firsts[0] for f in firsts)
+        assert (tmp_path / f"{name}-tuning.png").stat().st_size > 1000
+        assert (tmp_path / "tuning.db").exists()
 
 
 @pytest.mark.slow
@@ -103,3 +131,107 @@ def test_ray_backend_against_a_local_head(tmp_path, monkeypatch):
 
         ray.shutdown()
         subprocess.run([ray_cli, "stop", "--force"], capture_output=True, env=env)
+
+
+def _tutorial_agent_code() -> str:
+    import re
+    from pathlib import Path
+
+    text = (Path(__file__).parents[1] / "docs" / "tutorials.md").read_text()
+    section = text[text.index("## Bring your own agent") :]
+    return re.findall(r"```python\n(.*?)```", section, re.S)[0]
+
+
+def test_tutorial_agent_registers_and_runs_through_the_protocol(tmp_path):
+    import agents
+    from benchmarks.cli import main
+
+    namespace: dict = {}
+    try:
+        exec(compile(_tutorial_agent_code(), "tutorials.md", "exec"), namespace)
+        assert "hill" in agents.names() and agents.is_episodic("hill")
+        assert (
+            main(
+                [
+                    "learn",
+                    "--agent",
+                    "hill",
+                    "--space",
+                    "latent",
+                    "--budget",
+                    "5",
+                    "--json",
+                    str(tmp_path / "l.json"),
+                ]
+            )
+            == 0
+        )
+        learned = json.loads((tmp_path / "l.json").read_text())
+        assert len(learned["exploration_scale"]) == 4 and learned["throws"] <= 5
+        out = tmp_path / "axs"
+        argv = [
+            "bench",
+            "agents-x-spaces",
+            "--quick",
+            "--agents",
+            "hill",
+            "--out",
+            str(out),
+            "--workers",
+            "1",
+        ]
+        assert main(argv) == 0
+        table = json.loads((out / "agents-x-spaces.json").read_text())["table"]
+        assert set(table) == {"hill"}
+        cell = table["hill"]["latent"]
+        assert cell["tuned"]["setting"] == "sigma" and cell["tuned"]["n_trials"] == 2
+        assert len(cell["per_run"]) == 4
+        assert table["hill"]["cdmp"]["first_throw_error"] == cell["first_throw_error"]
+        with pytest.raises(ValueError, match="already registered"):
+            agents.register("hill", namespace["HillClimber"])
+    finally:
+        agents._REGISTRY.pop("hill", None)
+
+
+def test_agents_from_entry_points(monkeypatch):
+    import importlib.metadata
+
+    import agents
+
+    ep = importlib.metadata.EntryPoint("toy-hill", "tests.toy:QuadraticThrowEnv", agents.ENTRY_POINT_GROUP)
+    monkeypatch.setattr(
+        importlib.metadata, "entry_points", lambda group=None: [ep] if group == ep.group else []
+    )
+    monkeypatch.setattr(agents, "_entry_points_loaded", False)
+    try:
+        assert "toy-hill" in agents.names()  # loaded lazily from the group
+        assert agents.spec("toy-hill").factory is importlib.import_module("tests.toy").QuadraticThrowEnv
+    finally:
+        agents._REGISTRY.pop("toy-hill", None)
+    with pytest.raises(ValueError, match="unknown agent"):
+        agents.make("no-such-agent")
+
+
+def test_protocol_scales_and_first_throw():
+    from benchmarks.protocol import FixedTauWrapper, exploration_scale, first_throw, initial_in_space
+    from benchmarks.spaces import make_space
+    from latent_wrappers.databases import load_database
+
+    d = load_database("D_AE")
+    cdmp, latent = make_space("cdmp"), make_space("latent")
+    np.testing.assert_allclose(exploration_scale(cdmp), d.theta.std(axis=0))
+    codec = latent.codec
+    np.testing.assert_allclose(exploration_scale(latent), codec.encode(d.theta).std(axis=0))
+    theta0 = first_throw("roundtrip", (1.2, 0.4), "AE_s")
+    z0 = initial_in_space(latent, theta0, (1.2, 0.4), first_throw("default", None))
+    np.testing.assert_allclose(codec.decode(z0), theta0, atol=1e-9)  # the latent space represents it
+    residual = make_space("residual")
+    residual.reset(options={"target": (1.2, 0.4)})
+    a0 = initial_in_space(residual, theta0, (1.2, 0.4))
+    inside = np.all(np.abs(a0) < 1)
+    if inside:  # within its box the residual reproduces theta_0 exactly
+        np.testing.assert_allclose(residual.action(a0), theta0, atol=1e-9)
+    tau_env = FixedTauWrapper(make_space("cdmp"), 0.9)
+    assert tau_env.action_space.shape == (75,) and exploration_scale(tau_env).shape == (75,)
+    with pytest.raises(ValueError, match="outside"):
+        FixedTauWrapper(make_space("cdmp"), 5.0)

@@ -108,7 +108,9 @@ def run_cell(cell: dict) -> dict:
     from benchmarks.spaces import make_space
 
     env = make_space(cell["space"], cell["env"])
-    history = agents.make(cell["agent"], **cell.get("settings", {})).run(env, cell["budget"], seed=cell["seed"])
+    history = agents.make(cell["agent"], **cell.get("settings", {})).run(
+        env, cell["budget"], seed=cell["seed"]
+    )
     ev = history.extra["evaluation"]
     return {
         "grid_hit_rate": ev["grid_hit_rate"],
@@ -143,7 +145,8 @@ def _sb3(agent: str, space: str, config: Config, out: Path, backend, workers, pr
     )
     tuned["score_name"] = "grid median error (m), tuning seed"
     cells = [
-        sb3_cell(agent, space, config, config.seed + k, {setting: tuned["value"]}) for k in range(config.sb3_seeds)
+        sb3_cell(agent, space, config, config.seed + k, {setting: tuned["value"]})
+        for k in range(config.sb3_seeds)
     ]
     rs = run_sweep(NAME, cells, run_cell, out, backend, workers, progress)
     hits, n = sum(r["grid_hits"] for r in rs), sum(r["grid_n"] for r in rs)

@@ -133,7 +133,9 @@ def episodic_protocol(
             return make_run_cells(base, ts, {setting: value}, seeds, stream, seed)
 
         def score(value: float, make_cells=make_cells) -> float:
-            rs = run_sweep(f"{name}-tune", make_cells(tune_targets, value, range(1), 1), _run_cell, out, backend, workers)
+            rs = run_sweep(
+                f"{name}-tune", make_cells(tune_targets, value, range(1), 1), _run_cell, out, backend, workers
+            )
             return float(iterations(rs, budget).mean())
 
         tuned = tune(
@@ -145,12 +147,21 @@ def episodic_protocol(
             out,
             tune_trials,
             seed=seed,
-            identity={"cell": {k: v for k, v in base.items() if k != "settings"}, "targets": tune_targets.tolist()},
+            identity={
+                "cell": {k: v for k, v in base.items() if k != "settings"},
+                "targets": tune_targets.tolist(),
+            },
         )
         cs = make_cells(eval_targets, tuned["value"], range(n_seeds), 0)
         results = run_sweep(name, cs, _run_cell, out, backend, workers, progress)
         its = iterations(results, budget).reshape(n_seeds, len(eval_targets))
-        out_by_label[label] = {"scale": scale, "tuned": tuned, "cells": cs, "results": results, "iterations": its}
+        out_by_label[label] = {
+            "scale": scale,
+            "tuned": tuned,
+            "cells": cs,
+            "results": results,
+            "iterations": its,
+        }
     return out_by_label
 
 
@@ -162,7 +173,13 @@ def space_base(
 
     theta0 = first_throw(first["first"], target, first.get("first_codec"))
     env = build_space(sp["space"], sp["env"], sp.get("codec"), theta0)
-    return {"agent": agent, **sp, "budget": budget, **first, "scale": exploration_scale(env, scale_data).tolist()}
+    return {
+        "agent": agent,
+        **sp,
+        "budget": budget,
+        **first,
+        "scale": exploration_scale(env, scale_data).tolist(),
+    }
 
 
 def make_run_cells(
@@ -203,14 +220,20 @@ def protocol_summary(runs: dict[str, dict[str, Any]], budget: int, pairs: list[t
     summary["tests"] = {f"{a}_vs_{b}": tests(runs[a]["iterations"], runs[b]["iterations"]) for a, b in pairs}
     summary.update(iqm_and_profiles({k: r["iterations"] for k, r in runs.items()}, budget))
     summary["valid_fraction"] = {
-        k: _ratio(sum(x["valid_throws"] for x in r["results"]), sum(x["exploration_throws"] for x in r["results"]))
+        k: _ratio(
+            sum(x["valid_throws"] for x in r["results"]), sum(x["exploration_throws"] for x in r["results"])
+        )
         for k, r in runs.items()
     }
     summary["variance_clip_fraction"] = {
         k: _mean([x["variance_clip_fraction"] for x in r["results"]]) for k, r in runs.items()
     }
-    summary["first_throw_error"] = {k: _mean([x["first_throw_error"] for x in r["results"]]) for k, r in runs.items()}
-    summary["first_throw_errors"] = {k: [x["first_throw_error"] for x in r["results"]] for k, r in runs.items()}
+    summary["first_throw_error"] = {
+        k: _mean([x["first_throw_error"] for x in r["results"]]) for k, r in runs.items()
+    }
+    summary["first_throw_errors"] = {
+        k: [x["first_throw_error"] for x in r["results"]] for k, r in runs.items()
+    }
     summary["exploration_scale"] = {k: r["scale"] for k, r in runs.items()}
     summary["tuned"] = {k: r["tuned"] for k, r in runs.items()}
     for k, r in runs.items():

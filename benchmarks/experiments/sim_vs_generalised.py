@@ -116,7 +116,9 @@ def run(config: Config, out: Path, backend: str = "local", workers: int | None =
     paper = {}
     for label, r in runs.items():
         base = {k: v for k, v in r["cells"][0].items() if k not in ("target", "seed", "settings")}
-        cs = make_run_cells(base, RL_QUERIES, r["cells"][0]["settings"], range(config.paper_runs), 2, config.seed)
+        cs = make_run_cells(
+            base, RL_QUERIES, r["cells"][0]["settings"], range(config.paper_runs), 2, config.seed
+        )
         paper[label] = iterations(run_sweep(NAME, cs, run_cell, out, backend, workers), config.budget)
     summary["paper_targets"] = {
         "targets": RL_QUERIES.tolist(),
@@ -124,7 +126,12 @@ def run(config: Config, out: Path, backend: str = "local", workers: int | None =
         **{f"mean_{k}": float(v.mean()) for k, v in paper.items()},
     }
     write_csv(out / f"{NAME}.csv", protocol_rows(runs))
-    _plot(out / f"{NAME}.png", runs["ae_s"]["iterations"].ravel(), runs["ae_g"]["iterations"].ravel(), config.budget)
+    _plot(
+        out / f"{NAME}.png",
+        runs["ae_s"]["iterations"].ravel(),
+        runs["ae_g"]["iterations"].ravel(),
+        config.budget,
+    )
     from benchmarks.tuning import plot_sensitivity
 
     plot_sensitivity(out / f"{NAME}-tuning.png", summary["tuned"], config.budget, f"{NAME}: {config.agent}")
