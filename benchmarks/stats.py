@@ -45,7 +45,7 @@ def iqm_and_profiles(scores: dict[str, np.ndarray], budget: int, reps: int = 200
     rly, metrics = _rliable()
     # rliable scores are higher-is-better: negate throws, and t + 0.5 puts "hit at t" inside.
     neg = {k: -np.asarray(v, dtype=float) for k, v in scores.items()}
-    np.random.seed(seed)  # the profiles' bootstrap draws from numpy's global generator
+    np.random.seed(seed)  # noqa: NPY002  (rliable's profile bootstrap draws from the global one)
     taus = np.arange(1, budget + 1)
     with warnings.catch_warnings():  # arch 7 deprecates the random_state rliable 1.2 passes
         warnings.simplefilter("ignore", FutureWarning)

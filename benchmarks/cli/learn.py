@@ -14,7 +14,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument(
         "--agent",
         default="power",
-        help="power, cmaes, ppo, sac, td3, a2c or any agents.register()ed / entry-point agent (default power)",
+        help="power, cmaes, ppo, sac, td3, a2c or a registered / entry-point agent (default power)",
     )
     parser.add_argument("--space", default="latent", help="cdmp, latent, pca or residual (default latent)")
     parser.add_argument(
@@ -62,11 +62,9 @@ def _run(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
     import agents
-    from benchmarks.spaces import initial_action, make_space
-    from throwing_env.io import write_json_atomic
-
     from benchmarks.protocol import exploration_scale, run_agent
-    from benchmarks.spaces import GAP_ENV
+    from benchmarks.spaces import GAP_ENV, initial_action, make_space
+    from throwing_env.io import write_json_atomic
 
     spec = agents.spec(args.agent)
     settings = {} if args.tuned is None else {spec.tune[0]: args.tuned}

@@ -237,7 +237,7 @@ def run(config: Config, out: Path, backend: str = "local", workers: int | None =
                         "agent": agent,
                         "space": s,
                         "metric": "hit_rate",
-                        "value_ci95": f"{entry['hit_rate']:.2f} [{entry['ci95'][0]:.2f}, {entry['ci95'][1]:.2f}]",
+                        "value_ci95": "{:.2f} [{:.2f}, {:.2f}]".format(entry["hit_rate"], *entry["ci95"]),
                         "tuned": f"{entry['tuned']['setting']}={entry['tuned']['value']:.3g}",
                     }
                 )
