@@ -55,7 +55,7 @@ def iqm_and_profiles(scores: dict[str, np.ndarray], budget: int, reps: int = 200
             reps=reps,
             random_state=np.random.RandomState(seed),
         )
-        profiles, profile_cis = rly.create_performance_profile(neg, -(taus + 0.5), reps=min(reps, 1000))
+        profiles, profile_cis = rly.create_performance_profile(neg, -(taus + 0.5), reps=min(reps, 200))
     iqm = {
         k: {"value": float(-point[k][0]), "ci95": [float(-interval[k][1][0]), float(-interval[k][0][0])]}
         for k in scores
