@@ -37,7 +37,7 @@ class AgentSpec:
 
     factory: Callable[..., Agent]
     episodic: bool = True
-    tune: tuple[str, float, float] = ("sigma", 0.05, 3.0)
+    tune: tuple[str, float, float] = ("sigma", 0.05, 10.0)
 
 
 def _builtin(name: str) -> Callable[..., Agent]:
@@ -67,7 +67,7 @@ def register(
     factory: Callable[..., Agent],
     *,
     episodic: bool = True,
-    tune: tuple[str, float, float] = ("sigma", 0.05, 3.0),
+    tune: tuple[str, float, float] = ("sigma", 0.05, 10.0),
     replace: bool = False,
 ) -> None:
     """Make ``factory(**settings)`` available as agent ``name`` to :func:`make`, ``talos-throw

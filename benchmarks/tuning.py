@@ -64,6 +64,9 @@ def tune(
     )[:n_trials]
     best = min(done, key=lambda t: (t.value, t.number))
     curve = sorted((float(t.params[setting]), float(t.value)) for t in done)
+    # A best value near an end of the range says the range, not the data, chose it.
+    edge = np.log(high / low) * 0.05
+    value = float(best.params[setting])
     return {
         "setting": setting,
         "value": float(best.params[setting]),
@@ -72,6 +75,7 @@ def tune(
         "range": [low, high],
         "sensitivity": {"value": [c[0] for c in curve], "mean_throws_to_hit": [c[1] for c in curve]},
         "study": name,
+        "at_range_edge": bool(np.log(value / low) < edge or np.log(high / value) < edge),
     }
 
 
