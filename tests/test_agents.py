@@ -9,11 +9,15 @@ from benchmarks.spaces import SPACES, initial_action, make_space
 from tests.toy import QuadraticThrowEnv
 
 
-# PoWER as Kober & Peters (no floor) settles early on this 6-D quadratic (best 0.1-0.4 from
-# 0.87); the old floored, decaying variance (an option now) converges: tested both ways.
+# PoWER as Kober & Peters (no floor, no decay) and the old floored, decaying variance (an
+# option now, adapted from throw 2 as before) both converge here at a stated sigma.
 @pytest.mark.parametrize(
     "name,budget,settings",
-    [("power", 200, {"sigma": 0.3, "sigma_min": 0.1, "decay": 0.98}), ("cmaes", 250, {"sigma": 0.2})],
+    [
+        ("power", 200, {"sigma": 0.1}),
+        ("power", 200, {"sigma": 0.3, "sigma_min": 0.1, "decay": 0.98, "adapt_after": 2}),
+        ("cmaes", 250, {"sigma": 0.2}),
+    ],
 )
 def test_episodic_agents_converge_on_a_quadratic(name, budget, settings):
     env = QuadraticThrowEnv(dim=6, tol=0.1)
@@ -85,7 +89,7 @@ def test_bad_configs():
 
 
 def test_ask_tell_outside_gymnasium():
-    power = agents.make("power", sigma=0.3, sigma_min=0.1, decay=0.98)  # the converging option
+    power = agents.make("power")
     space = gym.spaces.Box(-1.0, 1.0, (3,))
     power.start(space, None, seed=0)
     for _ in range(60):
@@ -96,8 +100,8 @@ def test_ask_tell_outside_gymnasium():
 
 def test_power_default_adapts_without_a_clip_and_reports_it():
     env = QuadraticThrowEnv(dim=6, tol=0.1)
-    default = agents.make("power", sigma=0.1).run(env, 200, seed=0, target=(1.5, 0.5))
-    assert default.best_error < 0.6 * default.errors[0]  # it learns
+    default = agents.make("power", sigma=0.1).run(env, 200, seed=0, target=(1.5, 0.5), stop_at_hit=False)
+    assert default.best_error < 0.2 * default.errors[0]  # it learns
     assert default.extra["variance_clip_fraction"] == 0.0  # no floor, no decay by default
     floored = agents.make("power", sigma_min=0.5, decay=0.9).run(env, 80, seed=0, target=(1.5, 0.5))
     assert floored.extra["variance_clip_fraction"] > 0.5  # the option's floor is hit and counted

@@ -8,8 +8,8 @@ the ``n_best`` best throws so far; the mean moves to their reward-weighted avera
 ``mean <- mean + sum_j W_j (theta_j - mean) R_j / sum_j W_j R_j`` with ``W_j = 1 / sigma_j^2``
 (per dimension, the exploration each was drawn with). The exploration is then adapted from
 the best ``n_variance`` throws, ``sigma^2 = sum_j R_j (theta_j - mean)^2 / sum_j R_j``, as in
-Kober & Peters. The initial exploration is ``sigma * unit`` per dimension, where ``unit`` is
-the ``scale`` the caller passes (the spread of training throws in the space's coordinates;
+Kober & Peters, once ``adapt_after`` throws are in the memory. The initial exploration is
+``sigma * unit`` per dimension, where ``unit`` is the ``scale`` the caller passes (the spread of training throws in the space's coordinates;
 the box width without one). The adapted variance is clipped above at ``sigma_max`` times the
 initial variance; a lower clip (``sigma_min``) and a decaying reference (``decay``) are
 options, off by default, because together they collapsed the search to a fixed-step random
@@ -52,12 +52,17 @@ class PoWERConfig:
     0.98 with sigma_min 0.1 pinned the variance to the lower clip from throw 3)."""
     adapt_variance: bool = True
     """Adapt the variance from the memory; otherwise only decay it."""
+    adapt_after: int = 10
+    """Throws in the memory before the variance is adapted. The estimate is the reward-weighted
+    spread of the memory, so with one effective throw it is zero: measured, a first throw plus
+    one invalid throw (R ~ 0) set the variance to 1e-12 of the initial one at throw 2 and the
+    search froze there. 10 = ``n_best``, the memory the mean is averaged over."""
 
     def __post_init__(self) -> None:
         if not self.sigma > 0:
             raise ValueError(f"sigma must be > 0, got {self.sigma}")
-        if self.n_best < 1 or self.n_variance < 1:
-            raise ValueError("n_best and n_variance must be >= 1")
+        if self.n_best < 1 or self.n_variance < 1 or self.adapt_after < 2:
+            raise ValueError("n_best and n_variance must be >= 1, adapt_after >= 2")
         if not 0 < self.decay <= 1:
             raise ValueError(f"decay must be in (0, 1], got {self.decay}")
         if not 0 <= self.sigma_min <= 1 <= self.sigma_max:
@@ -116,7 +121,7 @@ class PoWER(EpisodicSearcher):
         if np.all(denom > 0):
             self._mean = self._mean + np.sum(weights * (thetas - self._mean) * rs, axis=0) / denom
         self.var_ref = self.var_ref * c.decay**2
-        if c.adapt_variance and len(self.memory) > 1:
+        if c.adapt_variance and len(self.memory) >= c.adapt_after:
             top = self.memory[: c.n_variance]
             rv = np.array([m[0] for m in top])[:, None]
             var = np.sum(rv * (np.array([m[1] for m in top]) - self._mean) ** 2, axis=0) / max(
@@ -127,5 +132,5 @@ class PoWER(EpisodicSearcher):
             self.var = np.clip(var, low, high)
             self._adapted += 1
             self._clipped += bool(np.any(var <= low) or np.any(var >= high))
-        else:
+        elif not c.adapt_variance or c.decay < 1:
             self.var = self.var_ref.copy()
