@@ -9,12 +9,12 @@ the ``n_best`` best throws so far; the mean moves to their reward-weighted avera
 (per dimension, the exploration each was drawn with). The exploration is then adapted from
 the best ``n_variance`` throws, ``sigma^2 = sum_j R_j (theta_j - mean)^2 / sum_j R_j``, as in
 Kober & Peters, once ``adapt_after`` throws are in the memory. The initial exploration is
-``sigma * unit`` per dimension, where ``unit`` is the ``scale`` the caller passes (the spread of training throws in the space's coordinates;
-the box width without one). The adapted variance is clipped above at ``sigma_max`` times the
-initial variance; a lower clip (``sigma_min``) and a decaying reference (``decay``) are
-options, off by default, because together they collapsed the search to a fixed-step random
-search by the third throw. ``History.extra["variance_clip_fraction"]`` reports how often the
-variance sat at a clip.
+``sigma * unit`` per dimension, where ``unit`` is the ``scale`` the caller passes (the spread
+of training throws in the space's coordinates; the box width without one). The adapted
+variance is clipped above at ``sigma_max`` times the initial variance; a lower clip
+(``sigma_min``) and a decaying reference (``decay``) are options, off by default, because
+together they collapsed the search to a fixed-step random search by the third throw.
+``History.extra["variance_clip_fraction"]`` reports how often the variance sat at a clip.
 """
 
 from __future__ import annotations
