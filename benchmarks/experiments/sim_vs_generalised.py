@@ -55,7 +55,7 @@ class Config:
 
     @classmethod
     def quick(cls) -> Config:
-        return cls(paper_runs=1, n_targets=3, n_seeds=2, budget=20, tune_targets=2, tune_trials=3)
+        return cls(paper_runs=1, n_targets=2, n_seeds=2, budget=15, tune_targets=2, tune_trials=2)
 
 
 SPACES = {
