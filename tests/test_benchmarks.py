@@ -185,7 +185,8 @@ def test_tutorial_agent_registers_and_runs_through_the_protocol(tmp_path):
         assert set(table) == {"hill"}
         cell = table["hill"]["latent"]
         assert cell["tuned"]["setting"] == "sigma" and cell["tuned"]["n_trials"] == 2
-        assert len(cell["per_run"]) == 4
+        quick = EXPERIMENTS_CONFIG("agents-x-spaces")
+        assert len(cell["per_run"]) == quick.n_targets * quick.n_seeds
         assert table["hill"]["cdmp"]["first_throw_error"] == cell["first_throw_error"]
         with pytest.raises(ValueError, match="already registered"):
             agents.register("hill", namespace["HillClimber"])

@@ -65,7 +65,7 @@ class Config:
             agents=("power", "cmaes", "ppo"),
             spaces=("cdmp", "latent"),
             n_targets=2,
-            n_seeds=2,
+            n_seeds=1,
             budget=12,
             tune_targets=2,
             tune_trials=2,
