@@ -115,6 +115,7 @@ class SB3Agent:
         model.learn(total_timesteps=budget)
         training = len(history)
         history.extra["evaluation"] = self._evaluate(model, train_env, target, seed)
+        history.extra["variance_clip_fraction"] = None  # SB3's exploration noise has no clip here
         # The evaluation throws were recorded too; keep the history to the training throws.
         for name in ("actions", "errors", "rewards", "hits"):
             del getattr(history, name)[training:]

@@ -1,4 +1,4 @@
-"""Helpers shared by the experiments: one PoWER/agent run as a cell, statistics, output files."""
+"""Helpers shared by the experiments: the protocol over labelled spaces, run cells, output files."""
 
 from __future__ import annotations
 
@@ -11,23 +11,6 @@ from typing import Any
 import numpy as np
 
 
-def episodic_run(cell: dict[str, Any]) -> dict[str, Any]:
-    """One per-target search: ``agent``, ``space``, ``env``, ``target``, ``seed``, ``budget``,
-    ``init`` (``gpr``/``default``), optional ``codec`` and agent ``settings``."""
-    import agents
-    from benchmarks.spaces import initial_action, make_space
-
-    env = make_space(cell["space"], cell["env"], codec=cell.get("codec"))
-    target = tuple(cell["target"])
-    init_env = cell.get("init_env", cell["env"])
-    initial = initial_action(env, target, cell["init"], init_env)
-    history = agents.make(cell["agent"], **cell.get("settings", {})).run(
-        env, cell["budget"], seed=cell["seed"], target=target, initial=initial
-    )
-    errors = [e if np.isfinite(e) else None for e in history.errors]
-    return {"throws_to_hit": history.throws_to_hit, "errors": errors, "throws": len(history)}
-
-
 def best_so_far(errors: list[float | None], budget: int) -> np.ndarray:
     """Best error up to each iteration, held after a run stops (at its hit)."""
     e = np.array([np.inf if x is None else x for x in errors], dtype=float)
@@ -38,15 +21,6 @@ def best_so_far(errors: list[float | None], budget: int) -> np.ndarray:
 def iterations(results: list[dict], budget: int) -> np.ndarray:
     """Throws to the first hit; a run without a hit counts as ``budget + 1`` (censored)."""
     return np.array([r["throws_to_hit"] or budget + 1 for r in results], dtype=float)
-
-
-def bootstrap_ci(values: np.ndarray, seed: int = 0, n: int = 2000) -> tuple[float, float]:
-    values = np.asarray(values, dtype=float)
-    if len(values) < 2:
-        return float(values.mean()), float(values.mean())
-    rng = np.random.default_rng(seed)
-    means = rng.choice(values, (n, len(values)), replace=True).mean(axis=1)
-    return float(np.percentile(means, 2.5)), float(np.percentile(means, 97.5))
 
 
 def wilson_ci(successes: int, n: int, z: float = 1.96) -> tuple[float, float]:
