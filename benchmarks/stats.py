@@ -17,11 +17,16 @@ def _rliable():
         from rliable import metrics
     except Exception as error:  # ImportError, or arch < 8 failing against pandas 3 at import
         raise ImportError(
-            "the benchmark statistics need rliable (and arch >= 8): "
-            "pip install 'talos-throwing[bench]' (rliable 1.2 needs arch < 8, which needs pandas < 3)"
+            "the benchmark statistics need rliable: pip install 'talos-throwing[bench]' "
+            "(rliable 1.2 needs arch < 8, and arch 7 needs pandas < 3)"
             f" ({type(error).__name__}: {error})"
         ) from error
     return rly, metrics
+
+
+def require_rliable() -> None:
+    """Fail before a long run, not after it, when the statistics cannot be computed."""
+    _rliable()
 
 
 def tests(a: np.ndarray, b: np.ndarray) -> dict[str, float | None]:

@@ -89,8 +89,11 @@ def episodic_protocol(
     Returns per label: ``scale``, ``tuned``, ``cells`` and ``results`` (seed-major), and
     ``iterations`` as a ``(seeds, targets)`` array."""
     import agents
+    from benchmarks.stats import require_rliable
     from benchmarks.sweep import run_sweep
     from benchmarks.tuning import tune
+
+    require_rliable()
 
     overlap = {tuple(t) for t in np.round(tune_targets, 9).tolist()} & {
         tuple(t) for t in np.round(eval_targets, 9).tolist()
