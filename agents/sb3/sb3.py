@@ -101,7 +101,11 @@ class SB3Agent:
         target: Any = None,
         initial: np.ndarray | None = None,
         progress=None,
+        scale: np.ndarray | None = None,
     ) -> History:
+        """``initial`` and ``scale`` are accepted for a common interface and not used: SB3 explores
+        with its policy's own noise in the rescaled [-1, 1] box (its tuned scalar is the
+        learning rate)."""
         import stable_baselines3 as sb3
         import torch
         from stable_baselines3.common.noise import NormalActionNoise
@@ -125,6 +129,7 @@ class SB3Agent:
         training = len(history)
         recorder.progress = None  # the evaluation throws are not training throws
         history.extra["evaluation"] = self._evaluate(model, train_env, target, seed)
+        history.extra["variance_clip_fraction"] = None  # SB3's exploration noise has no clip here
         # The evaluation throws were recorded too; keep the history to the training throws.
         for name in ("actions", "errors", "rewards", "hits"):
             del getattr(history, name)[training:]
