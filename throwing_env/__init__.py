@@ -4,7 +4,9 @@ Importing the package registers its Gymnasium ids and nothing else:
 
 - ``throwing/TalosThrow-v0``: nominal physics;
 - ``throwing/TalosThrowRealityGap-v0``: the same robot with a fixed set of physics
-  differences and seeded execution noise (the stand-in for the paper's real robot).
+  differences and seeded execution noise (the stand-in for the paper's real robot);
+- ``throwing/TalosThrowJoint-v1`` and ``throwing/TalosThrowJointRealityGap-v1``: the
+  step-based twins (one step = one 20 ms control period of the seven arm joints).
 """
 
 from gymnasium.envs.registration import register
@@ -21,4 +23,10 @@ register(id="throwing/TalosThrow-v0", entry_point="throwing_env.env:TalosThrowEn
 register(
     id="throwing/TalosThrowRealityGap-v0",
     entry_point="throwing_env.env:make_reality_gap_env",
+)
+# The step-based twins truncate at their own time limit (an argument), so no TimeLimit here.
+register(id="throwing/TalosThrowJoint-v1", entry_point="throwing_env.joint_env:TalosThrowJointEnv")
+register(
+    id="throwing/TalosThrowJointRealityGap-v1",
+    entry_point="throwing_env.joint_env:make_reality_gap_joint_env",
 )

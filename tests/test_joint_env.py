@@ -1,0 +1,205 @@
+"""The step-based twin ``throwing/TalosThrowJoint-v1``: real MuJoCo, real TALOS."""
+
+import pickle
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env
+
+import throwing_env  # noqa: F401
+from throwing_env.env import INVALID_PENALTY
+from throwing_env.joint_env import check_motion_limits
+from throwing_env.throw import VELOCITY_LIMITS
+
+ID, GAP_ID = "throwing/TalosThrowJoint-v1", "throwing/TalosThrowJointRealityGap-v1"
+LANDING_KEYS = {
+    "valid",
+    "invalid_reason",
+    "landing",
+    "error",
+    "hit",
+    "released",
+    "release_time",
+    "release_velocity",
+    "max_tracking_error",
+    "velocity_limit_ratio",
+    "torque_saturation",
+    "ik_error",
+    "n_physics_steps",
+    "action_clipped",
+    "target",
+}
+
+
+@pytest.fixture(scope="module")
+def scripted(default_throw):
+    """The default throw's joint references (ThrowSimulator.plan) as per-period actions."""
+    env = gym.make(ID).unwrapped
+    q_ref = env.simulator.plan(np.array(default_throw))[1][:: env.substeps]
+    return np.diff(q_ref, axis=0) / (VELOCITY_LIMITS * env.control_period)
+
+
+def run_episode(env, actions, **reset):
+    obs, _ = env.reset(**reset)
+    observations, total = [obs], 0.0
+    for k in range(10_000):
+        a = actions[k] if k < len(actions) else np.zeros(7)
+        obs, reward, terminated, truncated, info = env.step(a)
+        observations.append(obs)
+        total += reward
+        if terminated or truncated:
+            return np.array(observations), total, terminated, truncated, info, k + 1
+    raise AssertionError("the episode never ended")
+
+
+def test_zero_action_holds_the_start_pose_and_truncates():
+    env = gym.make(ID)
+    obs, total, terminated, truncated, info, steps = run_episode(env, [], options={"target": (1.4, 0.5)})
+    unwrapped = env.unwrapped
+    assert unwrapped.control_period == pytest.approx(0.02) and unwrapped.substeps == 10
+    assert truncated and not terminated and steps == unwrapped.max_steps == 100
+    np.testing.assert_allclose(
+        obs[:, :7], np.broadcast_to(unwrapped.simulator.q_start, (len(obs), 7)), atol=5e-3
+    )
+    assert np.abs(obs[:, 7:14]).max() < 0.05  # the arm is still
+    assert obs[-1, 24] == pytest.approx(2.0)  # time since the start
+    assert LANDING_KEYS <= set(info)
+    assert not info["valid"] and info["invalid_reason"].startswith("no_landing")
+    assert not info["released"] and info["error"] == np.inf
+    assert info["n_physics_steps"] == 1000
+    assert total == pytest.approx(-INVALID_PENALTY, abs=0.01)  # shaping ~0: the ball did not move
+
+
+def test_scripted_default_throw_lands_like_the_one_step_env(scripted, default_throw):
+    target = (1.6, 0.5)
+    base = gym.make("throwing/TalosThrow-v0")
+    base.reset(options={"target": target})
+    reference = base.step(default_throw)[4]
+    env = gym.make(ID, shaping=0.0)
+    _, total, terminated, truncated, info, steps = run_episode(env, scripted, options={"target": target})
+    assert terminated and not truncated
+    assert LANDING_KEYS <= set(info)
+    assert info["valid"] and info["released"], info["invalid_reason"]
+    assert info["landing"][1] == pytest.approx(0.5)
+    assert info["error"] == pytest.approx(np.linalg.norm(info["landing"] - target))
+    assert total == pytest.approx(-info["error"])  # no shaping: the reward is the landing error
+    # Same robot, physics and landing detection, a piecewise-linear reference without feed-forward.
+    assert abs(info["landing"][0] - reference["landing"][0]) < 0.15
+    assert abs(info["release_time"] - reference["release_time"]) < 0.1
+    assert info["velocity_limit_ratio"] < 1.0 and info["torque_saturation"] < 0.05
+    assert steps * 0.02 == pytest.approx(info["n_physics_steps"] * 0.002)
+
+
+def test_shaping_sums_to_the_distance_covered(scripted):
+    target = (1.6, 0.5)
+    _, plain, *_, info0, _ = run_episode(gym.make(ID, shaping=0.0), scripted, options={"target": target})
+    obs, shaped, *_, info1, _ = run_episode(gym.make(ID, shaping=0.1), scripted, options={"target": target})
+    start = np.hypot(obs[0, 16] - target[0], obs[0, 18] - target[1])  # ball x, z
+    assert info0["landing"] == pytest.approx(info1["landing"])
+    assert shaped - plain == pytest.approx(0.1 * (start - info1["error"]), abs=1e-6)
+
+
+def test_limits_end_the_episode():
+    *_, terminated, truncated, info, steps = run_episode(gym.make(ID), np.ones((100, 7)), seed=0)
+    assert terminated and not truncated and steps < 100
+    assert not info["valid"] and info["invalid_reason"].split(":")[0] in ("velocity_limit", "torque_limit")
+    _, total, *_ = run_episode(gym.make(ID, shaping=0.0), np.ones((100, 7)), seed=0)
+    assert total == -INVALID_PENALTY
+
+
+def test_check_motion_limits():
+    limit = np.full(7, 3.0)
+    still, run = np.zeros((10, 7)), np.zeros(7, dtype=int)
+    assert check_motion_limits(still, still, limit, run, 0.002)[0] is None
+    fast = still.copy()
+    fast[3, 6] = 1.01 * VELOCITY_LIMITS[6]
+    assert check_motion_limits(fast, still, limit, run, 0.002)[0][0] == "velocity_limit"
+    force = still.copy()
+    force[:, 2] = 3.0  # at the limit for 10 steps = 20 ms: allowed, and carried to the next call
+    ok, run = check_motion_limits(still, force, limit, run, 0.002)
+    assert ok is None and run[2] == 10
+    broken, _ = check_motion_limits(still[:1], force[:1], limit, run, 0.002)
+    assert broken[0] == "torque_limit" and "arm joint 3" in broken[1]
+
+
+def test_gymnasium_and_sb3_check_env():
+    from stable_baselines3.common.env_checker import check_env as sb3_check_env
+
+    env = gym.make(ID)
+    check_env(env.unwrapped, skip_render_check=True)
+    sb3_check_env(gym.make(ID), warn=True)
+    assert env.action_space.shape == (7,) and env.observation_space.shape == (25,)
+
+
+def test_bad_input():
+    env = gym.make(ID)
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match="shape"):
+        env.step(np.zeros(6))
+    with pytest.raises(ValueError, match="NaN"):
+        env.step(np.full(7, np.nan))
+    assert env.step(np.full(7, 2.0))[4]["action_clipped"]
+    with pytest.raises(ValueError, match="outside the target area"):
+        env.reset(options={"target": (3.0, 0.5)})
+    with pytest.raises(ValueError, match="time_limit"):
+        gym.make(ID, time_limit=0)
+    with pytest.raises(ValueError, match="unknown physics"):
+        gym.make(ID, physics={"nope": 1})
+
+
+def test_deterministic_by_seed_and_gap_differs():
+    actions = np.random.default_rng(0).uniform(-0.1, 0.1, (100, 7))
+    a = run_episode(gym.make(GAP_ID), actions, seed=3)
+    b = run_episode(gym.make(GAP_ID), actions, seed=3)
+    c = run_episode(gym.make(GAP_ID), actions, seed=4)
+    np.testing.assert_array_equal(a[0], b[0])
+    assert a[1] == b[1] and a[5] == b[5]
+    assert not np.array_equal(a[0][0, 22:24], c[0][0, 22:24])  # another target
+    nominal = run_episode(gym.make(ID), actions, seed=3)
+    np.testing.assert_array_equal(nominal[0][0, 22:24], a[0][0, 22:24])  # same seed, same target
+    assert not np.array_equal(nominal[0][1:4, :7], a[0][1:4, :7])  # another robot
+
+
+def test_pickle_mid_episode():
+    env = gym.make(ID)
+    env.reset(seed=1)
+    for _ in range(5):
+        env.step(np.full(7, 0.2))
+    clone = pickle.loads(pickle.dumps(env))
+    for _ in range(3):
+        x, y = env.step(np.full(7, -0.1)), clone.step(np.full(7, -0.1))
+        np.testing.assert_array_equal(x[0], y[0])
+        assert x[1] == y[1]
+
+
+@pytest.mark.parametrize("vector_cls", [gym.vector.SyncVectorEnv, gym.vector.AsyncVectorEnv])
+def test_vector_envs(vector_cls):
+    envs = vector_cls([lambda: gym.make(ID, time_limit=0.2) for _ in range(2)])
+    try:
+        obs, _ = envs.reset(seed=[1, 2])
+        assert obs.shape == (2, 25) and obs.dtype == np.float32
+        for _ in range(10):
+            obs, rewards, terminated, truncated, infos = envs.step(np.zeros((2, 7), dtype=np.float32))
+        assert truncated.all() and not terminated.any()
+        assert not infos["valid"].any() and infos["_valid"].all()
+    finally:
+        envs.close()
+
+
+def test_render_modes():
+    env = gym.make(ID, render_mode="rgb_array", width=160, height=120)
+    env.reset(seed=0)
+    before = env.render()
+    for _ in range(10):
+        env.step(np.full(7, 0.5))
+    after = env.render()
+    assert before.shape == after.shape == (120, 160, 3) and before.dtype == np.uint8
+    assert np.abs(after.astype(int) - before.astype(int)).sum() > 0  # the arm moved
+    env = gym.make(ID, render_mode="rgb_array_list", width=80, height=60, time_limit=0.1)
+    env.reset(seed=0)
+    for _ in range(5):
+        env.step(np.zeros(7))
+    frames = env.render()
+    assert len(frames) == 6 and frames[0].shape == (60, 80, 3)  # the start and every step
+    assert env.render() == []  # taken

@@ -1,0 +1,440 @@
+"""The step-based twin of the throwing task: one step is one control period of joint control.
+
+Same model, physics, start state, limits and landing detection as the one-step env: all of
+them come from :class:`~throwing_env.throw.ThrowSimulator`; this module only adds the
+per-period control loop and the observation.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+from throwing_env.env import INVALID_PENALTY, TARGET_AREA
+from throwing_env.layout import DEFAULT_LAYOUT
+from throwing_env.physics import NOMINAL, REALITY_GAP, PhysicsParams
+from throwing_env.throw import HIT_RADIUS, RELEASE_DISTANCE, VELOCITY_LIMITS, ThrowSimulator
+
+#: One env step: the policy sets new joint references every CONTROL_PERIOD s (rounded to physics steps).
+CONTROL_PERIOD = 0.02
+#: Episodes without a landing are truncated after this long (s).
+TIME_LIMIT = 2.0
+#: A servo may sit at its force (URDF effort) limit this long in a row (s); longer is invalid.
+SATURATION_TOLERANCE = 0.02
+#: Weight of the potential-based shaping term (0 switches it off).
+SHAPING = 0.1
+
+
+def check_motion_limits(
+    qvel: np.ndarray, force: np.ndarray, force_limit: np.ndarray, run: np.ndarray, dt: float
+) -> tuple[tuple[str, str] | None, np.ndarray]:
+    """``((reason, detail) or None, run)``: has the executed motion broken a limit?
+
+    ``qvel`` are the arm joints' executed velocities and ``force`` the position servos' force
+    demands (before the actuator clamps them), rows = physics steps; ``run`` counts each joint's
+    physics steps at its force limit in a row so far (carried between calls, returned updated).
+    Invalid: any joint faster than its URDF velocity limit, or a servo at its URDF effort limit
+    for longer than ``SATURATION_TOLERANCE`` in a row. The one place where this env judges
+    limits (to be pointed at the shared executed-motion check).
+    """
+    velocity = np.abs(qvel) / VELOCITY_LIMITS
+    if velocity.max() > 1.0:
+        joint = int(np.argmax(velocity.max(axis=0)))
+        return ("velocity_limit", f"arm joint {joint + 1} moved at {velocity.max():.2f} x its limit"), run
+    run = run.copy()
+    longest = run.copy()
+    for saturated in np.abs(force) >= force_limit:
+        run = np.where(saturated, run + 1, 0)
+        longest = np.maximum(longest, run)
+    if longest.max() * dt > SATURATION_TOLERANCE + 1e-9:
+        joint = int(np.argmax(longest))
+        detail = f"arm joint {joint + 1} at its effort limit for {longest.max() * dt * 1e3:.0f} ms in a row"
+        return ("torque_limit", detail), run
+    return None, run
+
+
+class TalosThrowJointEnv(gym.Env):
+    """TALOS throws a ball by step-based joint control; one step is one 20 ms control period.
+
+    ## Description
+    The step-based twin of ``throwing/TalosThrow-v0``: the same MuJoCo model, physics
+    parameters, start state (arm at the start pose, ball settled in the cup) and target area,
+    but instead of one whole CDMP throw per step the policy moves the seven left-arm joints'
+    position references every control period (20 ms = 10 physics steps of 2 ms) until the ball
+    lands or the time limit runs out.
+
+    ## Action space
+    ``Box(-1, 1, (7,), float32)``: the change of each arm joint's position reference in one
+    period, as a fraction of the URDF velocity limit times the period (``a = 1`` moves the
+    reference at the joint's velocity limit). The reference is interpolated linearly over the
+    period's physics steps and kept inside the joint ranges; the servos (same gains, force
+    limits and control delay as the one-step env) track it without the one-step env's velocity
+    feed-forward, which on a reference velocity that jumps every period jumps the command too. Actions outside
+    [-1, 1] are clipped (``info["action_clipped"]``); NaN, inf or wrong shapes raise ``ValueError``.
+
+    ## Observation space
+    ``Box((25,), float32)``: arm joint positions (7, rad) and velocities (7, rad/s), spoon
+    hinge angle and velocity, ball position (x, y, z, m) and linear velocity (m/s) in the world
+    frame, the target (distance, height) and the time since the start (s). Bounds: the target
+    area, [0, time limit + 1] s for the time, +-1e3 for the rest.
+
+    ## Rewards
+    At the end of the episode: ``-error`` (the landing error of the one-step env: where the ball
+    comes down through the target height, or reaches the floor first) or ``-4.0`` when the
+    episode is invalid (``info["valid"] = False``): a joint faster than its URDF velocity limit
+    or a servo at its URDF effort limit for more than 20 ms in a row (``velocity_limit``,
+    ``torque_limit``: the episode ends at once), a ball that landed without leaving the cup (``no_release``),
+    no landing within the time limit (``no_landing``) or a diverged simulation (``unstable``).
+    Every step adds the potential-based shaping term ``shaping * (d_before - d_after)`` with
+    ``d`` the ball's distance to the target in the throwing plane (the landing point at the
+    landing step); over an episode it sums to ``shaping * (d_start - d_end)``, so it does not
+    change which throws are best. ``shaping=0`` switches it off.
+
+    ## Starting state
+    As the one-step env: ``reset(seed=...)`` draws a target uniformly from the area,
+    ``reset(options={"target": (d, h)})`` sets one. The arm starts at the start pose with the
+    ball resting in the cup; a zero action holds that pose. With ``execution_noise > 0``
+    (reality gap) each episode draws a speed factor of the reference changes
+    (``1 + noise * N(0, 1)``) and a smooth joint-reference offset (``0.1 * noise * N(0, 1)`` rad,
+    a half sine over the time limit), the analogues of the one-step env's duration jitter and
+    reference wobble.
+
+    ## Episode end
+    ``terminated``: the ball landed, or a limit was broken, or the simulation diverged.
+    ``truncated``: ``time_limit`` (default 2.0 s = 100 steps) passed without a landing.
+
+    ## Info
+    Every step: ``target``, ``time``, ``action_clipped``. The last step of an episode adds the
+    one-step env's keys: ``valid``, ``invalid_reason``, ``landing``, ``error``, ``hit``
+    (error <= 0.09 m), ``released``, ``release_time``, ``release_velocity``,
+    ``max_tracking_error`` (rad), ``velocity_limit_ratio`` (largest executed |qd| / URDF limit),
+    ``torque_ratio`` (largest servo demand / URDF effort limit), ``torque_saturation``
+    (fraction of physics steps with a servo at its force limit), ``ik_error`` (0: no IK) and
+    ``n_physics_steps``.
+
+    ## Arguments
+    ``gym.make("throwing/TalosThrowJoint-v1", physics=None, time_limit=2.0, shaping=0.1,
+    render_mode=None, width=640, height=480)``; ``throwing/TalosThrowJointRealityGap-v1``
+    starts from ``REALITY_GAP``. ``render_mode="rgb_array"`` renders the current state,
+    ``"rgb_array_list"`` every state of the episode since the last ``render()`` call.
+
+    ## Version history
+    - v1: initial release.
+    """
+
+    metadata = {"render_modes": ["rgb_array", "rgb_array_list"], "render_fps": 50}
+
+    def __init__(
+        self,
+        physics: PhysicsParams | dict[str, Any] | None = None,
+        base_physics: PhysicsParams = NOMINAL,
+        time_limit: float = TIME_LIMIT,
+        shaping: float = SHAPING,
+        render_mode: str | None = None,
+        width: int = 640,
+        height: int = 480,
+    ) -> None:
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(
+                f"render_mode must be one of {self.metadata['render_modes']}, got {render_mode!r}"
+            )
+        if isinstance(physics, PhysicsParams):
+            self.physics = physics
+        elif physics is None or isinstance(physics, dict):
+            self.physics = base_physics.replace(physics)
+        else:
+            raise ValueError(f"physics must be a dict of overrides or a PhysicsParams, got {type(physics)}")
+        if not (isinstance(time_limit, int | float) and 0 < time_limit < float("inf")):
+            raise ValueError(f"time_limit must be a positive number of seconds, got {time_limit!r}")
+        if not (isinstance(shaping, int | float) and 0 <= shaping < float("inf")):
+            raise ValueError(f"shaping must be a finite number >= 0, got {shaping!r}")
+        self._init_kwargs = dict(
+            physics=self.physics,
+            time_limit=time_limit,
+            shaping=shaping,
+            render_mode=render_mode,
+            width=width,
+            height=height,
+        )
+        self.layout, self.target_area = DEFAULT_LAYOUT, TARGET_AREA
+        self.shaping, self.render_mode = float(shaping), render_mode
+        self.width, self.height = width, height
+        self.simulator = ThrowSimulator(self.physics, self.layout)
+        sim = self.simulator
+        self.substeps = max(1, int(round(CONTROL_PERIOD / sim.dt)))
+        self.control_period = self.substeps * sim.dt
+        self.max_steps = int(np.ceil(time_limit / self.control_period - 1e-9))
+        self.time_limit = self.max_steps * self.control_period
+        self._spoon_dof = int(sim.model.jnt_dofadr[sim.model.joint("spoon_hinge").id])
+        self._ctrl_low, self._ctrl_high = sim.model.actuator_ctrlrange.T
+        self.action_space = spaces.Box(-1.0, 1.0, (7,), dtype=np.float32)
+        # Finite bounds: a state beyond 1e3 (rad, rad/s, m, m/s) ends the episode as unstable.
+        low = np.full(25, -1e3, dtype=np.float32)
+        high = np.full(25, 1e3, dtype=np.float32)
+        low[22:24], high[22:24] = self.target_area.low, self.target_area.high
+        low[24], high[24] = 0.0, np.float32(self.time_limit + 1.0)
+        self.observation_space = spaces.Box(low, high, dtype=np.float32)
+        self._target = np.array([1.5, 0.5])
+        self._renderer = self._render_data = None
+        self._frames: list[np.ndarray] = []
+        self._start_episode()
+
+    # ------------------------------------------------------------------ API
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        super().reset(seed=seed)
+        options = dict(options or {})
+        if "target" in options:
+            target = np.asarray(options.pop("target"), dtype=float)
+            if target.shape != (2,) or not np.all(np.isfinite(target)):
+                raise ValueError(f"target must be two finite numbers (distance, height), got {target}")
+            if np.any(target < self.target_area.low - 1e-6) or np.any(target > self.target_area.high + 1e-6):
+                raise ValueError(
+                    f"target {target.tolist()} is outside the target area: distance "
+                    f"{self.target_area.distance} m, height {self.target_area.height} m"
+                )
+        else:
+            target = self.np_random.uniform(self.target_area.low, self.target_area.high)
+        if options:
+            raise ValueError(f"unknown reset option(s) {sorted(options)}; known: target")
+        self._target = target.astype(float)
+        self._start_episode()
+        if self.physics.execution_noise > 0:
+            noise = self.physics.execution_noise
+            self._speed = 1.0 + noise * self.np_random.standard_normal()
+            self._offset = 0.1 * noise * self.np_random.standard_normal(7)
+        self._frames = []
+        if self.render_mode == "rgb_array_list":
+            self._frames.append(self._render_now())
+        return self._observation(), {"target": self._target.copy(), "time": 0.0}
+
+    def step(self, action):
+        if self._done:
+            raise RuntimeError("step() called after the episode ended; call reset() first")
+        a = np.asarray(action, dtype=float)
+        if a.shape != self.action_space.shape:
+            raise ValueError(f"action must have shape {self.action_space.shape}, got {a.shape}")
+        if not np.all(np.isfinite(a)):
+            raise ValueError("action contains NaN or inf values")
+        clipped = np.clip(a, -1.0, 1.0)
+        sim, n = self.simulator, self.substeps
+        old = self._q_ref
+        new = np.clip(
+            old + clipped * VELOCITY_LIMITS * self.control_period * self._speed,
+            self._ctrl_low,
+            self._ctrl_high,
+        )
+        fraction = np.arange(1, n + 1)[:, None] / n
+        times = self._time + fraction * self.control_period
+        bump = np.sin(np.pi * np.clip(times / self.time_limit, 0.0, 1.0))
+        q_ref = old + fraction * (new - old) + bump * self._offset
+        # No velocity feed-forward: a reference velocity that jumps every period would jump the
+        # servo command with it and saturate the 3 Nm wrist (measured on the default throw).
+        ctrl = np.clip(q_ref, self._ctrl_low, self._ctrl_high)
+        if sim.delay_steps:  # the actuators see the command of delay_steps physics steps ago
+            queue = np.vstack([self._delayed, ctrl])
+            ctrl, self._delayed = queue[:n], queue[n:]
+        rows = sim._run(self._row[:-3], ctrl)
+        self._q_ref, self._time, self._n_steps = new, float(times[-1, 0]), self._n_steps + 1
+
+        clip_flag = bool(np.any(clipped != a))
+        info: dict[str, Any] = {
+            "target": self._target.copy(),
+            "time": self._time,
+            "action_clipped": clip_flag,
+        }
+        previous = self._row
+        before = self._distance(previous)
+        terminated = truncated = False
+        ending = None
+        if not np.all(np.isfinite(rows)) or np.abs(rows[:, 1 + sim._nq : -3]).max() > 1e3:
+            ending = ("unstable", "the simulation diverged")
+        else:
+            self._record(rows, ctrl, q_ref)
+            self._row = rows[-1]
+            ending, self._saturation_run = check_motion_limits(
+                self._qvel(rows), self._force(rows, ctrl), sim.force_limit, self._saturation_run, sim.dt
+            )
+        if ending is not None:
+            terminated = True
+            result = self._invalid(*ending)
+        else:
+            landing = sim._find_landing(np.vstack([previous[None], rows]), self._target)
+            if landing is not None:
+                terminated = True
+                result = self._landed(len(self._rows) - len(rows) - 1 + landing[0], landing[1])
+            elif self._n_steps >= self.max_steps:
+                truncated = True
+                result = self._invalid("no_landing", f"no landing within {self.time_limit:.2f} s")
+            else:
+                result = None
+        if result is None:
+            reward = self.shaping * (before - self._distance(self._row))
+        else:
+            self._done = True
+            info.update(result)
+            end = self._distance(self._row) if not np.isfinite(result["error"]) else result["error"]
+            reward = (-result["error"] if result["valid"] else -INVALID_PENALTY) + self.shaping * (
+                before - end
+            )
+        if self.render_mode == "rgb_array_list":
+            self._frames.append(self._render_now())
+        return self._observation(), float(reward), terminated, truncated, info
+
+    # ------------------------------------------------------------ episode
+    def _start_episode(self) -> None:
+        sim = self.simulator
+        state = sim.initial_state
+        self._row = np.concatenate([state, self._cup_position(state)])
+        self._q_ref = sim.q_start.copy()
+        self._delayed = np.repeat(self._q_ref[None], sim.delay_steps, axis=0)
+        self._time, self._n_steps, self._done = 0.0, 0, False
+        self._speed, self._offset = 1.0, np.zeros(7)
+        self._rows = [self._row]  # every physics step of the episode, start state first
+        self._tracking = self._saturated = 0.0
+        self._velocity_ratio = self._torque_ratio = 0.0
+        self._saturation_run = np.zeros(7, dtype=int)
+
+    def _cup_position(self, state: np.ndarray) -> np.ndarray:
+        import mujoco
+
+        sim = self.simulator
+        mujoco.mj_setState(sim.model, sim.data, state, mujoco.mjtState.mjSTATE_FULLPHYSICS)
+        mujoco.mj_kinematics(sim.model, sim.data)
+        return sim.data.site_xpos[sim.ids.cup_site].copy()
+
+    def _qvel(self, rows: np.ndarray) -> np.ndarray:
+        return rows[:, 1 + self.simulator._nq + self.simulator.ids.arm_dof]
+
+    def _force(self, rows: np.ndarray, ctrl: np.ndarray) -> np.ndarray:
+        """Position servo force demand (before the force limit clamps it), as in ThrowSimulator."""
+        p = self.physics
+        return p.kp * (ctrl - rows[:, 1 + self.simulator.ids.arm_qpos]) - p.kv * self._qvel(rows)
+
+    def _record(self, rows: np.ndarray, ctrl: np.ndarray, q_ref: np.ndarray) -> None:
+        sim = self.simulator
+        self._rows.extend(rows)
+        force = np.abs(self._force(rows, ctrl))
+        self._tracking = max(self._tracking, float(np.abs(rows[:, 1 + sim.ids.arm_qpos] - q_ref).max()))
+        self._saturated += float(np.sum(np.any(force >= sim.force_limit, axis=1)))
+        self._velocity_ratio = max(
+            self._velocity_ratio, float((np.abs(self._qvel(rows)) / VELOCITY_LIMITS).max())
+        )
+        self._torque_ratio = max(self._torque_ratio, float((force / sim.force_limit).max()))
+
+    def _distance(self, row: np.ndarray) -> float:
+        i = 1 + self.simulator.ids.ball_qpos
+        return float(np.hypot(row[i] - self._target[0], row[i + 2] - self._target[1]))
+
+    def _common(self) -> dict[str, Any]:
+        return {
+            "max_tracking_error": self._tracking,
+            "velocity_limit_ratio": self._velocity_ratio,
+            "torque_ratio": self._torque_ratio,
+            "torque_saturation": self._saturated / max(1, len(self._rows) - 1),
+            "ik_error": 0.0,
+            "n_physics_steps": len(self._rows) - 1,
+        }
+
+    def _invalid(self, reason: str, detail: str) -> dict[str, Any]:
+        released, release_time, release_velocity = self._release(np.array(self._rows))
+        return {
+            "valid": False,
+            "invalid_reason": f"{reason}: {detail}",
+            "landing": np.array([np.inf, np.inf]),
+            "error": float("inf"),
+            "hit": False,
+            "released": released,
+            "release_time": release_time,
+            "release_velocity": release_velocity,
+            **self._common(),
+        }
+
+    def _landed(self, k: int, frac: float) -> dict[str, Any]:
+        """The ball came down between episode rows ``k`` and ``k + 1`` (fraction ``frac``)."""
+        states = np.array(self._rows[: k + 2])
+        ball, _ = self.simulator._ball(states)
+        p = ball[k] + frac * (ball[k + 1] - ball[k])
+        point = np.array([p[0], p[2]])
+        error = float(np.linalg.norm(point - self._target))
+        released, release_time, release_velocity = self._release(states)
+        valid = released
+        return {
+            "valid": valid,
+            "invalid_reason": "" if valid else "no_release: the ball landed without leaving the cup",
+            "landing": point,
+            "error": error,
+            "hit": bool(valid and error <= HIT_RADIUS),
+            "released": released,
+            "release_time": release_time,
+            "release_velocity": release_velocity,
+            **self._common(),
+        }
+
+    def _release(self, states: np.ndarray) -> tuple[bool, float, np.ndarray]:
+        """As ThrowSimulator: released if the ball is away from the cup at the end; the release is
+        the first state after the last one near the cup."""
+        ball, vel = self.simulator._ball(states)
+        near = np.linalg.norm(ball - states[:, -3:], axis=1) < RELEASE_DISTANCE
+        if near[-1]:
+            return False, float("inf"), np.array([np.inf, np.inf])
+        i = int(np.flatnonzero(near)[-1]) + 1 if near.any() else 0
+        return True, float(states[i, 0]), vel[i, [0, 2]].copy()
+
+    def _observation(self) -> np.ndarray:
+        sim, row = self.simulator, self._row
+        qpos, qvel = row[1 : 1 + sim._nq], row[1 + sim._nq : 1 + sim._nq + sim._nv]
+        b, bd = sim.ids.ball_qpos, sim.ids.ball_dof
+        obs = np.concatenate(
+            [
+                qpos[sim.ids.arm_qpos],
+                qvel[sim.ids.arm_dof],
+                [qpos[sim.ids.spoon_qpos], qvel[self._spoon_dof]],
+                qpos[b : b + 3],
+                qvel[bd : bd + 3],
+                self._target,
+                [self._time],
+            ]
+        )
+        return obs.astype(np.float32)
+
+    # ------------------------------------------------------------- rendering
+    def _render_now(self) -> np.ndarray:
+        from throwing_env.rendering import render_frame
+
+        sim = self.simulator
+        ball = np.array(self._rows[::5])[:, 1 + sim.ids.ball_qpos : 4 + sim.ids.ball_qpos]
+        return render_frame(self, self._row[1 : 1 + sim._nq], ball)
+
+    def render(self):
+        if self.render_mode is None:
+            gym.logger.warn("render() called without a render_mode; pass render_mode='rgb_array'")
+            return None
+        if self.render_mode == "rgb_array_list":
+            frames, self._frames = self._frames, []
+            return frames
+        return self._render_now()
+
+    def close(self) -> None:
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
+
+    # --------------------------------------------------------------- pickling
+    def __getstate__(self):
+        skip = ("simulator", "_renderer", "_render_data", "_frames")
+        return {k: v for k, v in self.__dict__.items() if k not in skip}
+
+    def __setstate__(self, state):
+        self.__init__(**state["_init_kwargs"])
+        self.__dict__.update(state)
+
+    @property
+    def target(self) -> np.ndarray:
+        return self._target.copy()
+
+
+def make_reality_gap_joint_env(**kwargs) -> TalosThrowJointEnv:
+    return TalosThrowJointEnv(base_physics=REALITY_GAP, **kwargs)
