@@ -33,21 +33,38 @@ class SB3Config:
     """Hidden layers of the policy and value networks."""
     algo_kwargs: dict[str, Any] = field(default_factory=dict)
     """Extra constructor arguments, e.g. ``{"n_steps": 128}`` for PPO."""
+    step_based: bool = False
+    """One throw is an episode of many steps (budget in episodes, discounted returns)."""
+    target_slice: tuple[int, int] = (-3, -1)
+    """Step-based only: where the target (distance, height) sits in the observation."""
+    gamma: float = 0.99
+    """Step-based only: discount per step (one-step envs use 0: nothing to bootstrap)."""
 
 
 class _Recorder(gym.Wrapper):
-    """Records every throw's action, reward and hit."""
+    """Records every throw's action, reward and hit (a throw: a step, or a whole episode)."""
 
-    def __init__(self, env: gym.Env, history: History, progress=None) -> None:
+    def __init__(self, env: gym.Env, history: History, progress=None, step_based: bool = False) -> None:
         super().__init__(env)
-        self.history, self.progress = history, progress
+        self.history, self.progress, self.step_based = history, progress, step_based
+        self._actions: list[np.ndarray] = []
+        self._return = 0.0
 
     def step(self, action):
         obs, reward, terminated, truncated, info = self.env.step(action)
-        self.history.record(action, reward, info)
-        if self.progress is not None:
-            self.progress(self.history)
+        self._actions.append(np.asarray(action, dtype=float))
+        self._return += float(reward)
+        if not self.step_based or terminated or truncated:
+            actions = np.stack(self._actions) if self.step_based else action
+            self.history.record(actions, self._return, info)
+            self._actions, self._return = [], 0.0
+            if self.progress is not None:
+                self.progress(self.history)
         return obs, reward, terminated, truncated, info
+
+    def reset(self, **kwargs):
+        self._actions, self._return = [], 0.0
+        return self.env.reset(**kwargs)
 
 
 class SB3Agent:
@@ -62,7 +79,21 @@ class SB3Agent:
             "learning_rate": c.learning_rate,
             "policy_kwargs": {"net_arch": list(c.net)},
         }
-        if self.algorithm == "ppo":
+        if c.step_based:  # SB3's usual settings for control tasks, with a shorter warm-up
+            if self.algorithm == "ppo":
+                settings.update(n_steps=512, batch_size=64, n_epochs=10, gamma=c.gamma, gae_lambda=0.95)
+            elif self.algorithm == "a2c":
+                settings.update(n_steps=8, gamma=c.gamma)
+            else:
+                settings.update(
+                    learning_starts=1000,
+                    train_freq=1,
+                    gradient_steps=1,
+                    batch_size=256,
+                    buffer_size=100_000,
+                    gamma=c.gamma,
+                )
+        elif self.algorithm == "ppo":
             n_steps = max(8, min(64, budget))
             settings.update(
                 n_steps=n_steps, batch_size=min(32, n_steps), n_epochs=10, gamma=0.0, gae_lambda=1.0
@@ -100,7 +131,8 @@ class SB3Agent:
         history = History()
         # The recorder sits inside the rescaling: it records actions in the env's coordinates.
         ones = np.ones(space.shape, dtype=np.float32)
-        train_env = gym.wrappers.RescaleAction(_Recorder(env, history, progress), -ones, ones)
+        step_based = self.config.step_based
+        train_env = gym.wrappers.RescaleAction(_Recorder(env, history, progress, step_based), -ones, ones)
         cls = {"ppo": sb3.PPO, "sac": sb3.SAC, "td3": sb3.TD3, "a2c": sb3.A2C}[self.algorithm]
         settings = self._settings(budget)
         if self.algorithm == "td3":
@@ -108,7 +140,12 @@ class SB3Agent:
                 "action_noise", NormalActionNoise(np.zeros(space.shape), 0.2 * np.ones(space.shape))
             )
         model = cls("MlpPolicy", train_env, seed=seed, device="cpu", verbose=0, **settings)
-        model.learn(total_timesteps=budget)
+        if step_based:  # stop after ``budget`` episodes, whatever their length
+            from stable_baselines3.common.callbacks import StopTrainingOnMaxEpisodes
+
+            model.learn(total_timesteps=budget * 100_000, callback=StopTrainingOnMaxEpisodes(budget))
+        else:
+            model.learn(total_timesteps=budget)
         training = len(history)
         history.extra["evaluation"] = self._evaluate(model, train_env, target, seed)
         # The evaluation throws were recorded too; keep the history to the training throws.
@@ -116,14 +153,24 @@ class SB3Agent:
             del getattr(history, name)[training:]
         return history
 
+    def _throw(self, model, env: gym.Env, target, seed: int) -> dict:
+        """The deterministic policy's throw at ``target``: its last step's info."""
+        obs, _ = env.reset(seed=seed, options={"target": tuple(target)})
+        while True:
+            obs, _, terminated, truncated, info = env.step(model.predict(obs, deterministic=True)[0])
+            if terminated or truncated or not self.config.step_based:
+                return info
+
     def _evaluate(self, model, env: gym.Env, target: Any, seed: int) -> dict[str, Any]:
-        low, high = env.observation_space.low.astype(float), env.observation_space.high.astype(float)
+        box = env.observation_space
+        if self.config.step_based:
+            box = gym.spaces.Box(*(b[slice(*self.config.target_slice)] for b in (box.low, box.high)))
+        low, high = box.low.astype(float), box.high.astype(float)
         axes = [np.linspace(lo, hi, self.config.eval_grid) for lo, hi in zip(low, high, strict=True)]
         grid = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, len(low))
         errors, hits = [], []
         for t in grid:
-            obs, _ = env.reset(seed=seed, options={"target": tuple(t)})
-            info = env.step(model.predict(obs, deterministic=True)[0])[4]
+            info = self._throw(model, env, t, seed)
             errors.append(info["error"] if info.get("valid", True) else float("inf"))
             hits.append(bool(info.get("hit", False)))
         errors = np.array(errors)
@@ -134,8 +181,7 @@ class SB3Agent:
             "grid_median_error_m": float(np.median(errors)),
         }
         if target is not None:
-            obs, _ = env.reset(seed=seed, options={"target": tuple(np.asarray(target, dtype=float))})
-            info = env.step(model.predict(obs, deterministic=True)[0])[4]
+            info = self._throw(model, env, np.asarray(target, dtype=float), seed)
             out["target"] = list(np.asarray(target, dtype=float))
             out["target_error_m"] = (
                 info["error"] if info.get("valid", True) and np.isfinite(info["error"]) else None

@@ -12,7 +12,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "learn", help="learn to hit a target with an agent in an action space", description=__doc__
     )
     parser.add_argument("--agent", default="power", help="power, cmaes, ppo, sac, td3 or a2c (default power)")
-    parser.add_argument("--space", default="latent", help="cdmp, latent, pca or residual (default latent)")
+    parser.add_argument(
+        "--space",
+        default="latent",
+        help="cdmp, latent, pca, residual or joint (step-based, SB3 agents only; default latent)",
+    )
     parser.add_argument(
         "--target",
         nargs=2,
@@ -33,7 +37,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "--budget",
         type=int,
         default=None,
-        help="throws (episodic: per target, default 60; SB3: training throws, default 2000)",
+        help="throws (episodic: per target, default 60; SB3: training throws = episodes, default 2000)",
     )
     parser.add_argument("--json", type=Path, metavar="PATH", help="write the result as JSON")
     parser.add_argument("--plot", type=Path, metavar="PATH", help="save the error curve and the final throw")
@@ -45,11 +49,14 @@ def _run(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
     import agents
-    from benchmarks.spaces import initial_action, make_space
+    from benchmarks.spaces import STEP_SPACES, initial_action, make_space
     from throwing_env.io import write_json_atomic
 
-    agent = agents.make(args.agent)
     episodic = args.agent in agents.EPISODIC
+    step_based = args.space in STEP_SPACES
+    if episodic and step_based:
+        raise ValueError(f"the {args.space} space is step-based: use an SB3 agent (ppo, sac, td3, a2c)")
+    agent = agents.make(args.agent, step_based=True) if step_based else agents.make(args.agent)
     budget = args.budget if args.budget is not None else (60 if episodic else 2000)
     if budget < 1:
         raise ValueError(f"--budget must be a positive number of throws, got {budget}")

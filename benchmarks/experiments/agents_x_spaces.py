@@ -1,7 +1,8 @@
 """Agents x action spaces: PoWER and CMA-ES (throws to a hit per target) and SB3 PPO, SAC,
 TD3 (hit rate of the trained policy over a target grid) across the CDMP, AE latent, PCA
-latent and GPR residual spaces, with 95 % confidence intervals (bootstrap for means, Wilson
-for rates)."""
+latent and GPR residual spaces, and the SB3 agents also on step-based joint control (the
+``joint`` column: ``TalosThrowJoint``, budget in throws = episodes, same grid hit rate), with
+95 % confidence intervals (bootstrap for means, Wilson for rates)."""
 
 from __future__ import annotations
 
@@ -13,7 +14,7 @@ from typing import Any
 import numpy as np
 
 from benchmarks.experiments.common import bootstrap_ci, episodic_run, finite, iterations, wilson_ci, write_csv
-from benchmarks.spaces import SPACES
+from benchmarks.spaces import SPACES, STEP_SPACES
 from benchmarks.sweep import run_sweep
 
 NAME = "agents-x-spaces"
@@ -24,6 +25,8 @@ class Config:
     episodic_agents: tuple[str, ...] = ("power", "cmaes")
     sb3_agents: tuple[str, ...] = ("ppo", "sac", "td3")
     spaces: tuple[str, ...] = SPACES
+    sb3_spaces: tuple[str, ...] = STEP_SPACES
+    """Step-based spaces, for the SB3 agents only."""
     n_targets: int = 10
     budget: int = 60
     """Throws per episodic run."""
@@ -74,7 +77,7 @@ def cells(config: Config) -> list[dict]:
             "budget": config.sb3_budget,
         }
         for a in config.sb3_agents
-        for s in config.spaces
+        for s in config.spaces + config.sb3_spaces
         for k in range(config.sb3_seeds)
     ]
     return out
@@ -87,7 +90,8 @@ def run_cell(cell: dict) -> dict:
     from benchmarks.spaces import make_space
 
     env = make_space(cell["space"], cell["env"])
-    history = agents.make(cell["agent"]).run(env, cell["budget"], seed=cell["seed"])
+    settings = {"step_based": True} if cell["space"] in STEP_SPACES else {}
+    history = agents.make(cell["agent"], **settings).run(env, cell["budget"], seed=cell["seed"])
     ev = history.extra["evaluation"]
     return {
         "grid_hit_rate": ev["grid_hit_rate"],
@@ -106,7 +110,7 @@ def run(config: Config, out: Path, backend: str = "local", workers: int | None =
     rows = []
     for agent in config.episodic_agents + config.sb3_agents:
         table[agent] = {}
-        for space in config.spaces:
+        for space in config.spaces + (config.sb3_spaces if agent in config.sb3_agents else ()):
             rs = [r for c, r in zip(cs, results, strict=True) if c["agent"] == agent and c["space"] == space]
             if agent in config.episodic_agents:
                 its = iterations(rs, config.budget)
