@@ -55,6 +55,20 @@ def test_every_agent_runs_on_every_space(name, space):
         assert 0.0 <= history.extra["evaluation"]["grid_hit_rate"] <= 1.0
 
 
+@pytest.mark.parametrize("name", ["ppo", "sac"])
+def test_sb3_counts_episodes_in_the_step_based_joint_space(name):
+    env = make_space("joint")
+    history = agents.make(name, step_based=True, eval_grid=2).run(env, 3, seed=0, target=(1.3, 0.5))
+    assert len(history) == 3  # throws = episodes, not steps
+    assert all(a.ndim == 2 and a.shape[1] == 7 and len(a) >= 1 for a in history.actions)
+    evaluation = history.extra["evaluation"]
+    grid = np.array(evaluation["grid_targets"])
+    # The grid spans the target entries of the observation, i.e. the target area.
+    np.testing.assert_allclose(grid.min(axis=0), [1.0, 0.2], atol=1e-6)
+    np.testing.assert_allclose(grid.max(axis=0), [1.9, 1.0], atol=1e-6)
+    assert 0.0 <= evaluation["grid_hit_rate"] <= 1.0 and "target_hit" in evaluation
+
+
 def test_sb3_learns_on_toy_task():
     env = QuadraticThrowEnv(dim=2, tol=0.2)
     history = agents.make("sac").run(env, 400, seed=0, target=(1.5, 0.5))
@@ -74,7 +88,9 @@ def test_bad_configs():
     with pytest.raises(ValueError, match="budget"):
         agents.make("ppo").run(QuadraticThrowEnv(), -5)
     with pytest.raises(ValueError, match="unknown action space"):
-        make_space("joint")
+        make_space("joints")
+    with pytest.raises(ValueError, match="step-based"):
+        initial_action(make_space("joint"), (1.3, 0.5), "default")
     with pytest.raises(ValueError, match="Box action space"):
         agents.make("power").run(gym.make("CartPole-v1"), 5)
 
