@@ -60,6 +60,8 @@ def test_quick_experiments_write_results(name, tmp_path):
         assert (tmp_path / f"{name}.csv").exists()
     if name in ("latent-vs-cdmp", "sim-vs-generalised", "ae-grid"):
         assert (tmp_path / f"{name}.png").stat().st_size > 1000
+    if name == "agents-x-spaces":  # the step-based joint column, for the SB3 agents only
+        assert "joint" in summary["table"]["ppo"] and "joint" not in summary["table"]["power"]
     if name == "latent-vs-cdmp":
         assert len(summary["iterations_latent"]) == len(summary["iterations_cdmp"]) == 4
 
