@@ -188,6 +188,7 @@ def test_vector_envs(vector_cls):
 
 
 def test_render_modes():
+    check_env(gym.make(ID, render_mode="rgb_array", width=80, height=60).unwrapped)  # with render checks
     env = gym.make(ID, render_mode="rgb_array", width=160, height=120)
     env.reset(seed=0)
     before = env.render()
