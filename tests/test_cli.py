@@ -54,3 +54,20 @@ def test_bench_cdmp_writes_keys(tmp_path):
     for key in ("per_trajectory_ms_batched", "per_trajectory_ms_loop", "batch_speedup"):
         assert result[key] > 0
     assert result["max_abs_difference_m"] < 1e-9
+
+
+def test_learn_ppo_in_the_step_based_joint_space(tmp_path, capsys):
+    out = tmp_path / "joint.json"
+    assert (
+        main(
+            ["learn", "--agent", "ppo", "--space", "joint", "--target", "1.4", "0.5", "--budget", "3"]
+            + ["--json", str(out)]
+        )
+        == 0
+    )
+    result = json.loads(out.read_text())
+    assert result["space"] == "joint" and result["throws"] == 3  # throws = episodes
+    assert len(result["evaluation"]["grid_targets"]) == 25 and "target_hit" in result
+    assert "hit rate" in capsys.readouterr().out
+    assert main(["learn", "--agent", "power", "--space", "joint", "--budget", "3"]) == 2
+    assert "step-based" in capsys.readouterr().err
