@@ -99,6 +99,8 @@ def test_quick_experiments_write_results(name, tmp_path):
         assert all(f == firsts[0] for f in firsts)
         assert (tmp_path / f"{name}-tuning.png").stat().st_size > 1000
         assert (tmp_path / "tuning.db").exists()
+    if name == "agents-x-spaces":  # the step-based joint column, for the SB3 agents only
+        assert "joint" in summary["table"]["ppo"] and "joint" not in summary["table"]["power"]
 
 
 @pytest.mark.slow

@@ -82,3 +82,18 @@ def test_data_report_json_on_the_shipped_files(tmp_path):
     pca = result["D_AE_pca"]
     assert 1 <= pca["directions_95"] <= pca["directions_99"] <= 76
     assert (tmp_path / "pca.png").stat().st_size > 1000
+def test_learn_ppo_in_the_step_based_joint_space(tmp_path, capsys):
+    out = tmp_path / "joint.json"
+    assert (
+        main(
+            ["learn", "--agent", "ppo", "--space", "joint", "--target", "1.4", "0.5", "--budget", "3"]
+            + ["--json", str(out)]
+        )
+        == 0
+    )
+    result = json.loads(out.read_text())
+    assert result["space"] == "joint" and result["throws"] == 3  # throws = episodes
+    assert len(result["evaluation"]["grid_targets"]) == 25 and "target_hit" in result
+    assert "hit rate" in capsys.readouterr().out
+    assert main(["learn", "--agent", "power", "--space", "joint", "--budget", "3"]) == 2
+    assert "step-based" in capsys.readouterr().err

@@ -16,7 +16,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         default="power",
         help="power, cmaes, ppo, sac, td3, a2c or a registered / entry-point agent (default power)",
     )
-    parser.add_argument("--space", default="latent", help="cdmp, latent, pca or residual (default latent)")
+    parser.add_argument(
+        "--space",
+        default="latent",
+        help="cdmp, latent, pca, residual or joint (step-based, SB3 agents only; default latent)",
+    )
     parser.add_argument(
         "--target",
         nargs=2,
@@ -50,7 +54,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "--budget",
         type=int,
         default=None,
-        help="throws (episodic: per target, default 60; SB3: training throws, default 2000)",
+        help="throws (episodic: per target, default 60; SB3: training throws = episodes, default 2000)",
     )
     parser.add_argument("--json", type=Path, metavar="PATH", help="write the result as JSON")
     parser.add_argument("--plot", type=Path, metavar="PATH", help="save the error curve and the final throw")
@@ -63,13 +67,16 @@ def _run(args: argparse.Namespace) -> int:
 
     import agents
     from benchmarks.protocol import exploration_scale, run_agent
-    from benchmarks.spaces import GAP_ENV, initial_action, make_space
+    from benchmarks.spaces import GAP_ENV, STEP_SPACES, initial_action, make_space
     from throwing_env.io import write_json_atomic
 
     spec = agents.spec(args.agent)
     settings = {} if args.tuned is None else {spec.tune[0]: args.tuned}
-    agent = agents.make(args.agent, **settings)
     episodic = spec.episodic
+    step_based = args.space in STEP_SPACES
+    if episodic and step_based:
+        raise ValueError(f"the {args.space} space is step-based: use an SB3 agent (ppo, sac, td3, a2c)")
+    agent = agents.make(args.agent, **settings, **({"step_based": True} if step_based else {}))
     budget = args.budget if args.budget is not None else (60 if episodic else 2000)
     if budget < 1:
         raise ValueError(f"--budget must be a positive number of throws, got {budget}")
@@ -84,8 +91,9 @@ def _run(args: argparse.Namespace) -> int:
 
     initial = initial_action(env, target, args.init, args.env) if episodic else None
     # The benchmarks' exploration rule: the data's spread in this space's coordinates.
-    scale_data = args.scale_data or ("D_s" if args.env == GAP_ENV else "D_AE")
-    scale = exploration_scale(env, scale_data)
+    # (A step-based env has no throw database in its coordinates: SB3's own noise explores.)
+    scale_data = None if step_based else args.scale_data or ("D_s" if args.env == GAP_ENV else "D_AE")
+    scale = None if step_based else exploration_scale(env, scale_data)
     history = run_agent(agent, env, budget, args.seed, target, initial, scale, progress)
     bar.close()
     result = {
@@ -96,7 +104,7 @@ def _run(args: argparse.Namespace) -> int:
         "seed": args.seed,
         "budget": budget,
         "settings": settings,
-        "exploration_scale": scale.tolist(),
+        "exploration_scale": None if scale is None else scale.tolist(),
         "scale_data": scale_data,
         **history.as_dict(),
     }

@@ -1,7 +1,9 @@
 """Agents x action spaces on the comparison protocol (``benchmarks.protocol``): per-target
 searchers (PoWER, CMA-ES and any registered episodic agent: throws to a hit per target) and
 SB3 PPO, SAC, TD3 (hit rate of the trained policy over a target grid) across the CDMP, AE
-latent, PCA latent and GPR residual spaces.
+latent, PCA latent and GPR residual spaces, and the SB3 agents also on step-based joint
+control (the ``joint`` column: ``TalosThrowJoint``, budget in throws = episodes, the same
+grid hit rate).
 
 Every (agent, space) gets its one scalar tuned with the same Optuna budget (episodic: sigma
 on tuning targets disjoint from the evaluation targets; SB3: the learning rate on a smaller
@@ -30,7 +32,7 @@ from benchmarks.experiments.common import (
     wilson_ci,
     write_csv,
 )
-from benchmarks.spaces import SPACES
+from benchmarks.spaces import SPACES, STEP_SPACES
 from benchmarks.sweep import run_sweep
 
 NAME = "agents-x-spaces"
@@ -42,6 +44,8 @@ class Config:
     agents: tuple[str, ...] = ("power", "cmaes", "ppo", "sac", "td3")
     """Any names ``agents.names()`` knows (registered and entry-point agents included)."""
     spaces: tuple[str, ...] = SPACES
+    sb3_spaces: tuple[str, ...] = STEP_SPACES
+    """Step-based spaces, for the SB3 agents only."""
     n_targets: int = 25
     n_seeds: int = 4
     budget: int = 60
@@ -108,9 +112,10 @@ def run_cell(cell: dict) -> dict:
     from benchmarks.spaces import make_space
 
     env = make_space(cell["space"], cell["env"])
-    history = agents.make(cell["agent"], **cell.get("settings", {})).run(
-        env, cell["budget"], seed=cell["seed"]
+    settings = dict(
+        cell.get("settings", {}), **({"step_based": True} if cell["space"] in STEP_SPACES else {})
     )
+    history = agents.make(cell["agent"], **settings).run(env, cell["budget"], seed=cell["seed"])
     ev = history.extra["evaluation"]
     return {
         "grid_hit_rate": ev["grid_hit_rate"],
@@ -167,7 +172,7 @@ def cells(config: Config) -> list[dict]:
         sb3_cell(a, s, config, config.seed + k, {})
         for a in config.agents
         if not agents.is_episodic(a)
-        for s in config.spaces
+        for s in config.spaces + config.sb3_spaces
         for k in range(config.sb3_seeds)
     ]
 
@@ -229,7 +234,7 @@ def run(config: Config, out: Path, backend: str = "local", workers: int | None =
             run_rows += [dict(r, agent=agent) for r in protocol_rows(runs)]
         else:
             table[agent] = {}
-            for s in config.spaces:
+            for s in config.spaces + config.sb3_spaces:
                 entry = _sb3(agent, s, config, out, backend, workers, progress)
                 table[agent][s] = entry
                 rows.append(
@@ -247,7 +252,7 @@ def run(config: Config, out: Path, backend: str = "local", workers: int | None =
         write_csv(out / f"{NAME}-runs.csv", run_rows)
     from benchmarks.tuning import plot_sensitivity
 
-    tuned = {f"{a}/{s}": table[a][s]["tuned"] for a in config.agents for s in config.spaces}
+    tuned = {f"{a}/{s}": e["tuned"] for a in config.agents for s, e in table[a].items() if s != "tests"}
     plot_sensitivity(out / f"{NAME}-tuning.png", tuned, config.budget, NAME)
     from throwing_env.io import write_json_atomic
 

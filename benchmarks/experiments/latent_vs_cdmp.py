@@ -118,7 +118,12 @@ def run(config: Config, out: Path, backend: str = "local", workers: int | None =
         "paper": {"anova_p": 0.0457, "finding": "latent faster"},
     }
     write_csv(out / f"{NAME}.csv", protocol_rows(runs))
-    _plot(out / f"{NAME}.png", {k: r["results"] for k, r in runs.items()}, config.budget, p_value=summary["anova_p"])
+    _plot(
+        out / f"{NAME}.png",
+        {k: r["results"] for k, r in runs.items()},
+        config.budget,
+        p_value=summary["anova_p"],
+    )
     from benchmarks.tuning import plot_sensitivity
 
     plot_sensitivity(out / f"{NAME}-tuning.png", summary["tuned"], config.budget, f"{NAME}: {config.agent}")
