@@ -181,6 +181,26 @@ class PlanarThrowLayout:
         rot_y = np.unwrap(rot_y, axis=-1)
         return np.stack([trajectory.positions[..., 0], trajectory.positions[..., 2], rot_y], axis=-1)
 
+    def integrate_path(self, dmp, theta: np.ndarray, dt: float, duration: float) -> np.ndarray:
+        """``(T, 3)`` path ``(x, z, rot_y)`` of one ``theta`` integrated to ``duration``.
+
+        The same equations as ``planar_path(dmp.integrate(to_full(theta), dt, duration))``
+        (tested to 1e-12), on the three channels that move: the planner needs only these,
+        and skipping the quaternions and the 3-D bookkeeping makes it several times faster."""
+        tau = float(theta[self.tau])
+        steps = int(np.floor(duration / dt + 1e-9)) + 1
+        ratio = dt / tau
+        phase = np.exp(-dmp.config.alpha_x * ratio * np.arange(steps))
+        weights = np.stack([theta[self.w_x], theta[self.w_z], theta[self.w_rot_y]], axis=-1)
+        offset = np.array(
+            [self.start.x - self.goal.x, self.start.z - self.goal.z, self.start.rot_y - self.goal.rot_y]
+        )
+        psi = dmp._scaled_rbf(phase)  # (T, N), one 2-D product below (a batched one is slower)
+        forcing = (psi @ weights) * (phase / psi.sum(axis=-1))[:, None]
+        y = dmp._linear_rollout(offset[None], forcing[None], np.array([ratio]))[0]
+        y += (self.goal.x, self.goal.z, self.goal.rot_y)
+        return y
+
 
 def minimum_jerk_demo(
     layout: PlanarThrowLayout, duration: float = 1.0, dt: float = 0.002

@@ -12,10 +12,9 @@ from dataclasses import dataclass, field
 import mujoco
 import numpy as np
 from mujoco import rollout
-from scipy.interpolate import CubicSpline
 
 from throwing_env.cdmp import CDMP
-from throwing_env.kinematics import ArmIK
+from throwing_env.kinematics import ArmChain, ArmIK, solve_many
 from throwing_env.layout import DEFAULT_LAYOUT, PlanarThrowLayout
 from throwing_env.physics import PhysicsParams
 from throwing_env.robot import ARM_JOINTS, compile_model
@@ -30,7 +29,8 @@ IK_POSITION_TOL, IK_ORIENTATION_TOL = 1e-3, 1e-2
 RELEASE_DISTANCE = 0.06
 #: Longest simulated flight after the swing (s).
 MAX_FLIGHT_TIME = 3.0
-FLIGHT_CHUNK = 150  # physics steps simulated at a time while waiting for the landing
+#: Physics steps per ``mujoco.rollout`` call; segments start at fixed multiples of it.
+SEGMENT = 128
 HIT_RADIUS = 0.09  # a hit is a landing error <= 0.09 m (paper, section 4.2)
 
 # URDF velocity limits of the arm joints (rad/s); MuJoCo's URDF import drops them.
@@ -94,6 +94,46 @@ def start_configuration(layout: PlanarThrowLayout = DEFAULT_LAYOUT) -> np.ndarra
     return q
 
 
+_POWERS = np.array([(a, b, c) for a in range(4) for b in range(4 - a) for c in range(4 - a - b)]).T
+
+
+def _features(poses: np.ndarray) -> np.ndarray:
+    """Monomials of degree <= 3 of the planar pose ``(x, z, rot_y - 2)``, ``(K, 20)``."""
+    x, z, r = (np.power.outer(v, np.arange(4)) for v in (poses[:, 0], poses[:, 1], poses[:, 2] - 2.0))
+    return x[:, _POWERS[0]] * z[:, _POWERS[1]] * r[:, _POWERS[2]]
+
+
+@functools.cache
+def ik_predictor(layout: PlanarThrowLayout = DEFAULT_LAYOUT):
+    """A cubic polynomial from planar hand pose to joint angles, the IK's warm start.
+
+    Fitted once per process (deterministically, ~0.1 s) on the knots of 40 random throws
+    around the layout's minimum-jerk swing (weights +- 40 / 30, durations 0.55 to 1.5 s),
+    each solved from the start configuration. It predicts the knots' IK within a few mm, so
+    one or two vectorised DLS steps per knot converge: the knots no longer wait on each other
+    as with a warm start from the previous knot."""
+    from throwing_env.layout import minimum_jerk_demo
+
+    dmp, ik, chain = CDMP(), ArmIK(), ArmChain()
+    centre = layout.fit(dmp, *minimum_jerk_demo(layout, duration=1.0))
+    half = np.full(layout.size, 40.0)
+    half[layout.w_rot_y] = 30.0
+    rng = np.random.default_rng(12345)
+    frame, poses = _knot_frame(layout), []
+    for _ in range(40):
+        theta = centre + rng.uniform(-half, half)
+        theta[layout.tau] = rng.uniform(0.55, 1.5)
+        path = layout.integrate_path(dmp, theta, 0.002, theta[layout.tau] + SETTLE_TIME)
+        poses.append(path[_knots(len(path))])
+    poses = np.concatenate(poses)
+    position, rotation = frame(poses)
+    start = np.repeat(start_configuration(layout)[None], len(poses), axis=0)
+    q, pe, oe = solve_many(ik, chain, position, rotation, start, max_iters=40, tol=1e-6)
+    ok = (pe < 1e-5) & (oe < 1e-5)
+    coef, *_ = np.linalg.lstsq(_features(poses[ok]), q[ok], rcond=None)
+    return lambda p: _features(p) @ coef
+
+
 def _pose_matrix(
     layout: PlanarThrowLayout, x: float, z: float, rot_y: float
 ) -> tuple[np.ndarray, np.ndarray]:
@@ -113,13 +153,24 @@ class ThrowSimulator:
         self.data = mujoco.MjData(self.model)
         self.dmp = CDMP()
         self.ik = ArmIK()
+        self.chain = ArmChain()
+        self._knot_frame = _knot_frame(layout)
+        self._predict = ik_predictor(layout)
         self.q_start = start_configuration(layout)
         self.dt = self.model.opt.timestep
         self.delay_steps = int(round(physics.control_delay / self.dt))
         self.force_limit = self.model.jnt_actfrcrange[[self.model.joint(n).id for n in ARM_JOINTS], 1]
-        self._rollout = rollout.Rollout(nthread=0)
+        self.set_threads(0)
         self._nq, self._nv = self.model.nq, self.model.nv
         self.initial_state = self._settled_state()
+
+    def set_threads(self, nthread: int) -> None:
+        """Run batched rollouts on ``nthread`` MuJoCo threads (0: the calling thread)."""
+        if getattr(self, "_nthread", None) == nthread:
+            return
+        self._nthread = nthread
+        self._rollout = rollout.Rollout(nthread=nthread)
+        self._datas = [mujoco.MjData(self.model) for _ in range(max(1, nthread))]
 
     # ----------------------------------------------------------------- set-up
     def _settled_state(self) -> np.ndarray:
@@ -142,45 +193,59 @@ class ThrowSimulator:
     def plan(self, theta: np.ndarray, rng: np.random.Generator | None = None):
         """Joint references for ``theta``: ``(times, q_ref, qd_ref, ik_error, cartesian_traj)``
         or raises ``_Invalid``."""
-        layout = self.layout
-        tau = float(theta[layout.tau])
-        if rng is not None and self.physics.execution_noise > 0:
-            tau *= 1.0 + self.physics.execution_noise * rng.standard_normal()
-            theta = theta.copy()
-            theta[layout.tau] = tau
-        traj = self.dmp.integrate(layout.to_full(theta), dt=self.dt, duration=tau + SETTLE_TIME)
-        path = layout.planar_path(traj)
-        n = len(traj.times)
-        knots = np.unique(np.round(np.linspace(0, n - 1, int(np.ceil((n - 1) / IK_STRIDE)) + 1)).astype(int))
-        q_knots = np.empty((len(knots), 7))
-        worst_p = worst_o = 0.0
-        for i, k in enumerate(knots):
-            position, rotation = _pose_matrix(layout, *path[k])
-            # Warm start: the start pose, then linear extrapolation of the last two knots.
-            guess = (
-                self.q_start if i == 0 else q_knots[i - 1] if i == 1 else 2 * q_knots[i - 1] - q_knots[i - 2]
-            )
-            q, pe, oe = self.ik.solve(
-                position,
-                rotation,
-                np.clip(guess, self.ik.lower, self.ik.upper),
-                max_iters=25,
-                min_iters=0,
-                tol=1e-4,
-            )
-            worst_p, worst_o = max(worst_p, pe), max(worst_o, oe)
-            if pe > IK_POSITION_TOL or oe > IK_ORIENTATION_TOL:
-                raise _Invalid(
-                    "ik_failure",
-                    f"pose at t = {traj.times[k]:.3f} s unreachable (IK error {pe:.3g} m, {oe:.3g} rad)",
+        plan = self.plan_many(np.asarray(theta, dtype=float)[None], [rng])[0]
+        if isinstance(plan, _Invalid):
+            raise plan
+        return plan
+
+    def plan_many(self, thetas: np.ndarray, rngs) -> list:
+        """:meth:`plan` for a batch: one plan tuple or ``_Invalid`` per throw.
+
+        The IK of every knot of every throw runs as one vectorised solve (each knot iterates
+        on its own until it converges), so a throw's plan does not depend on the batch."""
+        layout, dt = self.layout, self.dt
+        noisy = self.physics.execution_noise > 0
+        paths, knots, poses = [], [], []
+        for theta, rng in zip(thetas, rngs, strict=True):
+            tau = float(theta[layout.tau])
+            if rng is not None and noisy:
+                tau *= 1.0 + self.physics.execution_noise * rng.standard_normal()
+                theta = theta.copy()
+                theta[layout.tau] = tau
+            path = layout.integrate_path(self.dmp, theta, dt, tau + SETTLE_TIME)
+            k = _knots(len(path))
+            paths.append(path)
+            knots.append(k)
+            poses.append(path[k])
+        counts = [len(k) for k in knots]
+        poses = np.concatenate(poses)
+        position, rotation = self._knot_frame(poses)
+        q, pos_err, rot_err = solve_many(
+            self.ik, self.chain, position, rotation, self._predict(poses), max_iters=25, tol=1e-4
+        )
+        out = []
+        for i, (path, k) in enumerate(zip(paths, knots, strict=True)):
+            lo, hi = sum(counts[:i]), sum(counts[: i + 1])
+            pe, oe = pos_err[lo:hi], rot_err[lo:hi]
+            times = np.arange(len(path)) * dt
+            bad = np.flatnonzero((pe > IK_POSITION_TOL) | (oe > IK_ORIENTATION_TOL))
+            if len(bad):
+                j = bad[0]
+                out.append(
+                    _Invalid(
+                        "ik_failure",
+                        f"pose at t = {times[k[j]]:.3f} s unreachable "
+                        f"(IK error {pe[j]:.3g} m, {oe[j]:.3g} rad)",
+                    )
                 )
-            q_knots[i] = q
-        spline = CubicSpline(traj.times[knots], q_knots, axis=0, bc_type="clamped")
-        q_ref, qd_ref = spline(traj.times), spline(traj.times, 1)
-        if rng is not None and self.physics.execution_noise > 0:
-            bump = np.sin(np.pi * traj.times / traj.times[-1])[:, None]
-            q_ref = q_ref + 0.1 * self.physics.execution_noise * rng.standard_normal(7) * bump
-        return traj.times, q_ref, qd_ref, max(worst_p, worst_o), path
+                continue
+            q_ref, qd_ref = clamped_spline(len(path), dt, q[lo:hi])
+            rng = rngs[i]
+            if rng is not None and noisy:
+                bump = np.sin(np.pi * times / times[-1])[:, None]
+                q_ref = q_ref + 0.1 * self.physics.execution_noise * rng.standard_normal(7) * bump
+            out.append((times, q_ref, qd_ref, float(max(pe.max(), oe.max())), path))
+        return out
 
     # -------------------------------------------------------------- execution
     def execute(
@@ -191,39 +256,50 @@ class ThrowSimulator:
         record: bool = False,
     ) -> ThrowResult:
         """Throw ``theta`` (already validated and inside the bounds) at ``target``."""
-        target = np.asarray(target, dtype=float)
-        try:
-            times, q_ref, qd_ref, ik_error, path = self.plan(theta, rng)
-        except _Invalid as invalid:
-            return _invalid_result(invalid.reason, invalid.detail)
-        velocity_ratio = float(np.max(np.abs(qd_ref) / VELOCITY_LIMITS))
-        if velocity_ratio > 1.0:
-            joint = int(np.argmax(np.max(np.abs(qd_ref) / VELOCITY_LIMITS, axis=0)))
-            return _invalid_result(
-                "velocity_limit",
-                f"{ARM_JOINTS[joint]} needs {velocity_ratio:.2f} x its velocity limit",
-                velocity_ratio=velocity_ratio,
-                ik_error=ik_error,
-            )
-        p = self.physics
-        ctrl = q_ref + (p.kv / p.kp) * qd_ref  # velocity feed-forward through the position servo
-        if self.delay_steps:
-            ctrl = np.vstack([np.repeat(ctrl[:1], self.delay_steps, axis=0), ctrl])[: len(ctrl)]
-        ctrl = np.clip(ctrl, self.model.actuator_ctrlrange[:, 0], self.model.actuator_ctrlrange[:, 1])
+        return self.execute_many(
+            np.asarray(theta, dtype=float)[None], np.asarray(target)[None], [rng], record
+        )[0]
 
-        # The swing, then the held end pose in chunks until the ball comes down.
-        states = [self._run(self.initial_state, ctrl)]
-        hold = np.repeat(ctrl[-1:], FLIGHT_CHUNK, axis=0)
-        landing = self._find_landing(states[0], target)
-        offset, max_chunks = 0, int(np.ceil(MAX_FLIGHT_TIME / (FLIGHT_CHUNK * self.dt)))
-        for _ in range(max_chunks):
-            if landing is not None:
-                break
-            offset += len(states[-1]) - 1  # the new chunk is searched together with the last state
-            states.append(self._run(states[-1][-1, :-3], hold))
-            found = self._find_landing(np.concatenate([states[-2][-1:], states[-1]]), target)
-            landing = None if found is None else (found[0] + offset, found[1])
-        states = np.concatenate(states)
+    def execute_many(self, thetas, targets, rngs=None, record: bool = False) -> list[ThrowResult]:
+        """Throws ``thetas`` ``(B, 76)`` at ``targets`` ``(B, 2)``, simulated together in
+        ``mujoco.rollout`` calls (on the simulator's rollout threads). A throw's result does
+        not depend on the others in the batch: :meth:`execute` is a batch of one."""
+        thetas = np.asarray(thetas, dtype=float)
+        targets = np.asarray(targets, dtype=float).reshape(len(thetas), 2)
+        rngs = [None] * len(thetas) if rngs is None else list(rngs)
+        results: list[ThrowResult | None] = [None] * len(thetas)
+        runs = []  # (index, ctrl, plan, velocity_ratio)
+        for i, plan in enumerate(self.plan_many(thetas, rngs)):
+            if isinstance(plan, _Invalid):
+                results[i] = _invalid_result(plan.reason, plan.detail)
+                continue
+            times, q_ref, qd_ref, ik_error, path = plan
+            velocity_ratio = float(np.max(np.abs(qd_ref) / VELOCITY_LIMITS))
+            if velocity_ratio > 1.0:
+                joint = int(np.argmax(np.max(np.abs(qd_ref) / VELOCITY_LIMITS, axis=0)))
+                results[i] = _invalid_result(
+                    "velocity_limit",
+                    f"{ARM_JOINTS[joint]} needs {velocity_ratio:.2f} x its velocity limit",
+                    velocity_ratio=velocity_ratio,
+                    ik_error=ik_error,
+                )
+                continue
+            p = self.physics
+            ctrl = q_ref + (p.kv / p.kp) * qd_ref  # velocity feed-forward through the position servo
+            if self.delay_steps:
+                ctrl = np.vstack([np.repeat(ctrl[:1], self.delay_steps, axis=0), ctrl])[: len(ctrl)]
+            ctrl = np.clip(ctrl, self.model.actuator_ctrlrange[:, 0], self.model.actuator_ctrlrange[:, 1])
+            runs.append((i, ctrl, plan, velocity_ratio))
+        simulated = self._simulate([r[1] for r in runs], targets[[r[0] for r in runs]])
+        for (i, ctrl, plan, velocity_ratio), (states, landing) in zip(runs, simulated, strict=True):
+            times, q_ref, _, ik_error, path = plan
+            results[i] = self._evaluate(
+                states, ctrl, q_ref, times, targets[i], landing, velocity_ratio, ik_error, path, record
+            )
+        return results
+
+    def _evaluate(self, states, ctrl, q_ref, times, target, landing, velocity_ratio, ik_error, path, record):
+        """The one evaluation of rolled-out states, for single and batched throws alike."""
         if not np.all(np.isfinite(states)) or np.abs(states[:, 1 + self._nq : -3]).max() > 1e3:
             return _invalid_result(
                 "unstable", "the simulation diverged", velocity_ratio=velocity_ratio, ik_error=ik_error
@@ -232,23 +308,65 @@ class ThrowSimulator:
             states, ctrl, q_ref, times, target, landing, velocity_ratio, ik_error, path, record
         )
 
+    def _simulate(
+        self, ctrls: list[np.ndarray], targets: np.ndarray
+    ) -> list[tuple[np.ndarray, tuple | None]]:
+        """Roll out every throw's swing and then its held end pose until its ball comes down.
+
+        All throws advance together in segments of ``SEGMENT`` steps at fixed step counts
+        (0, SEGMENT, 2 SEGMENT, ...), one ``mujoco.rollout`` call per segment for all throws
+        still in the air; a swing shorter than the segment is padded with its held final
+        control. Fixed boundaries keep a throw's states independent of the batch (a rollout
+        restarts its solver's warm start at each call). Rows are the state after each step
+        followed by the cup position sensor."""
+        n = len(ctrls)
+        chunks: list[list[np.ndarray]] = [[] for _ in range(n)]
+        landing: list[tuple | None] = [None] * n
+        limit = [len(c) + int(np.ceil(MAX_FLIGHT_TIME / self.dt)) for c in ctrls]
+        state = np.repeat(self.initial_state[None], n, axis=0)
+        active = list(range(n))
+        start = 0
+        while active:
+            seg = np.empty((len(active), SEGMENT, self.model.nu))
+            for row, i in enumerate(active):
+                c = ctrls[i][start : start + SEGMENT]
+                seg[row, : len(c)] = c
+                seg[row, len(c) :] = ctrls[i][-1]
+            rows = self._run(state[active], seg)
+            still = []
+            for row, i in enumerate(active):
+                new = rows[row]
+                if landing[i] is None:
+                    prev = chunks[i][-1][-1:] if chunks[i] else new[:0]
+                    found = self._find_landing(np.concatenate([prev, new]), targets[i])
+                    if found is not None:
+                        shift = start - len(prev)
+                        landing[i] = (found[0] + shift, found[1])
+                chunks[i].append(new)
+                state[i] = new[-1, :-3]
+                end = start + SEGMENT
+                if end < len(ctrls[i]) or (landing[i] is None and end < limit[i]):  # whole swing, then flight
+                    still.append(i)
+            active = still
+            start += SEGMENT
+        return [(np.concatenate(c), land) for c, land in zip(chunks, landing, strict=True)]
+
     def _run(self, state: np.ndarray, ctrl: np.ndarray) -> np.ndarray:
-        """Roll out ``ctrl`` from ``state``; rows are the state after each step followed by the
-        cup position sensor."""
-        n = len(ctrl)
-        out = np.empty((1, n, len(state)))
-        cup = np.empty((1, n, 3))
+        """Roll out ``ctrl`` ``(B, T, nu)`` from ``state`` ``(B, nstate)``: ``(B, T, nstate + 3)``."""
+        b, n = ctrl.shape[:2]
+        out = np.empty((b, n, state.shape[-1]))
+        cup = np.empty((b, n, 3))
         self._rollout.rollout(
-            [self.model],
-            [self.data],
-            state[None],
-            ctrl[None],
+            [self.model] * b,
+            self._datas,
+            state,
+            ctrl,
             nstep=n,
             skip_checks=True,
             state=out,
             sensordata=cup,
         )
-        return np.concatenate([out[0], cup[0]], axis=1)
+        return np.concatenate([out, cup], axis=2)
 
     def _ball(self, states: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         i = 1 + self.ids.ball_qpos
@@ -324,6 +442,69 @@ class ThrowSimulator:
             n_physics_steps=len(states),
             trajectory=trajectory,
         )
+
+
+def _knots(n: int) -> np.ndarray:
+    """Indices of the IK knots among ``n`` control samples (about every ``IK_STRIDE``-th)."""
+    return np.unique(np.round(np.linspace(0, n - 1, int(np.ceil((n - 1) / IK_STRIDE)) + 1)).astype(int))
+
+
+@functools.lru_cache(maxsize=16)
+def _spline_maps(n: int, dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """The clamped cubic spline through the knots of ``n`` samples as two linear maps
+    ``(n, K)`` from knot values to sample values and derivatives: the same spline as
+    ``scipy.interpolate.CubicSpline(..., bc_type="clamped")`` (tested), without its per-call
+    overhead."""
+    k = _knots(n)
+    t = k * dt
+    h = np.diff(t)
+    m = len(k)
+    # Knot slopes s: continuous second derivative at the inner knots, s = 0 at both ends.
+    a, rhs = np.zeros((m, m)), np.zeros((m, m))
+    a[0, 0] = a[-1, -1] = 1.0
+    j = np.arange(1, m - 1)
+    hl, hr = h[j - 1], h[j]
+    a[j, j - 1], a[j, j], a[j, j + 1] = 1 / hl, 2 / hl + 2 / hr, 1 / hr
+    rhs[j, j - 1], rhs[j, j], rhs[j, j + 1] = -3 / hl**2, 3 / hl**2 - 3 / hr**2, 3 / hr**2
+    slopes = np.linalg.solve(a, rhs)
+    times = np.arange(n) * dt
+    seg = np.clip(np.searchsorted(t, times, side="right") - 1, 0, m - 2)
+    hs = h[seg]
+    u = (times - t[seg]) / hs
+    rows = np.arange(n)
+    maps = []
+    for w in (
+        (2 * u**3 - 3 * u**2 + 1, (u**3 - 2 * u**2 + u) * hs, -2 * u**3 + 3 * u**2, (u**3 - u**2) * hs),
+        ((6 * u**2 - 6 * u) / hs, 3 * u**2 - 4 * u + 1, (-6 * u**2 + 6 * u) / hs, 3 * u**2 - 2 * u),
+    ):  # Hermite weights of the interval's end values and end slopes
+        out = w[1][:, None] * slopes[seg] + w[3][:, None] * slopes[seg + 1]
+        out[rows, seg] += w[0]
+        out[rows, seg + 1] += w[2]
+        maps.append(out)
+    return maps[0], maps[1]
+
+
+def clamped_spline(n: int, dt: float, q_knots: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Values and derivatives ``(n, D)`` at ``n`` samples of the clamped cubic spline through
+    ``q_knots`` ``(K, D)`` at the knots of :func:`_knots`."""
+    value, deriv = _spline_maps(n, dt)
+    return value @ q_knots, deriv @ q_knots
+
+
+def _knot_frame(layout: PlanarThrowLayout):
+    """Maps planar poses ``(K, 3)`` to hand positions ``(K, 3)`` and rotations ``(K, 3, 3)``."""
+    base = np.empty(9)
+    mujoco.mju_quat2Mat(base, np.asarray(layout.base_quaternion, dtype=float))
+    base = base.reshape(3, 3)
+
+    def frame(poses: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        c, s = np.cos(poses[:, 2]), np.sin(poses[:, 2])
+        rot = np.zeros((len(poses), 3, 3))
+        rot[:, 0, 0], rot[:, 0, 2], rot[:, 1, 1], rot[:, 2, 0], rot[:, 2, 2] = c, s, 1.0, -s, c
+        position = np.stack([poses[:, 0], np.full(len(poses), layout.plane_y), poses[:, 1]], axis=-1)
+        return position, rot @ base
+
+    return frame
 
 
 class _Invalid(Exception):
