@@ -17,8 +17,15 @@ __version__ = "0.1.0"
 
 # No max_episode_steps: every step terminates, and a TimeLimit truncation at the same step
 # would make SB3 bootstrap a value that does not exist.
-register(id="throwing/TalosThrow-v0", entry_point="throwing_env.env:TalosThrowEnv")
+# vector_entry_point: gym.make_vec(id, num_envs=K, vectorization_mode="vector_entry_point")
+# steps the K throws as one batch (throwing_env.vector).
+register(
+    id="throwing/TalosThrow-v0",
+    entry_point="throwing_env.env:TalosThrowEnv",
+    vector_entry_point="throwing_env.vector:TalosThrowVectorEnv",
+)
 register(
     id="throwing/TalosThrowRealityGap-v0",
     entry_point="throwing_env.env:make_reality_gap_env",
+    vector_entry_point="throwing_env.vector:make_reality_gap_vector_env",
 )

@@ -1,7 +1,8 @@
-"""Many throws at once: a thread pool with one simulator (one ``MjData``) per thread.
+"""Many throws at once: batched planning and batched ``mujoco.rollout`` calls.
 
-MuJoCo's rollouts release the GIL, so threads run the physics in parallel; the planning
-(CDMP, IK) is Python and interleaves.
+A batch is planned in one vectorised IK solve and simulated in ``mujoco.rollout`` calls that
+step all its throws together on MuJoCo's own threads (``workers`` of them; the rollouts
+release the GIL). One simulator per calling thread and physics is kept for the process.
 """
 
 from __future__ import annotations
@@ -9,7 +10,6 @@ from __future__ import annotations
 import os
 import threading
 from collections.abc import Callable
-from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 
@@ -17,6 +17,30 @@ from throwing_env.env import action_bounds
 from throwing_env.layout import DEFAULT_LAYOUT
 from throwing_env.physics import NOMINAL, PhysicsParams
 from throwing_env.throw import ThrowSimulator
+
+#: Throws per ``execute_many`` call and worker: enough to keep the threads busy in every
+#: rollout segment, few enough to bound the memory of the recorded states.
+THROWS_PER_WORKER = 16
+
+_local = threading.local()
+
+
+def simulator(physics: PhysicsParams = NOMINAL) -> ThrowSimulator:
+    """This thread's simulator for ``physics`` (built on first use)."""
+    cache = getattr(_local, "sims", None)
+    if cache is None:
+        cache = _local.sims = {}
+    if physics not in cache:
+        cache[physics] = ThrowSimulator(physics)
+    return cache[physics]
+
+
+def check_actions(thetas: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Validated actions ``(B, 76)`` clipped to the action bounds, and which were clipped."""
+    thetas = DEFAULT_LAYOUT.validate(np.atleast_2d(np.asarray(thetas, dtype=float)))
+    low, high = (b.astype(float) for b in action_bounds())
+    clipped = np.clip(thetas, low, high)
+    return clipped, np.any(clipped != thetas, axis=1)
 
 
 def throw_batch(
@@ -31,34 +55,30 @@ def throw_batch(
     """Execute ``thetas`` ``(B, 76)`` at ``targets`` ``(B, 2)``; returns one info dict per throw.
 
     Actions are checked like ``env.step`` (NaN/inf or wrong shape: ``ValueError``; out of
-    bounds: clipped and flagged). ``workers`` defaults to the number of CPUs. With execution
-    noise, throw ``i`` uses ``numpy.random.default_rng([seed, first_index + i])``, so results do
-    not depend on the number of workers, nor on how a long job is split into calls.
-    ``progress(n)`` is called after each finished throw.
+    bounds: clipped and flagged). ``workers`` (MuJoCo rollout threads) defaults to the number
+    of CPUs. With execution noise, throw ``i`` uses ``numpy.random.default_rng([seed,
+    first_index + i])``; a throw's result depends neither on the number of workers nor on the
+    other throws of the batch, nor on how a long job is split into calls.
+    ``progress(n)`` is called after each finished group of ``n`` throws.
     """
-    thetas = DEFAULT_LAYOUT.validate(np.atleast_2d(np.asarray(thetas, dtype=float)))
+    clipped, was_clipped = check_actions(thetas)
     targets = np.atleast_2d(np.asarray(targets, dtype=float))
-    if targets.shape != (len(thetas), 2) or not np.all(np.isfinite(targets)):
-        raise ValueError(f"targets must be finite with shape ({len(thetas)}, 2), got {targets.shape}")
-    low, high = (b.astype(float) for b in action_bounds())
-    clipped = np.clip(thetas, low, high)
-    was_clipped = np.any(clipped != thetas, axis=1)
-    workers = max(1, min(workers or os.cpu_count() or 1, len(thetas)))
-    local = threading.local()
-
-    def one(i: int) -> dict:
-        sim = getattr(local, "sim", None)
-        if sim is None:
-            sim = local.sim = ThrowSimulator(physics)
-        rng = np.random.default_rng([seed if seed is not None else 0, first_index + i])
-        info = sim.execute(clipped[i], targets[i], rng=rng).info()
-        info["action_clipped"] = bool(was_clipped[i])
-        info["target"] = targets[i].copy()
+    if targets.shape != (len(clipped), 2) or not np.all(np.isfinite(targets)):
+        raise ValueError(f"targets must be finite with shape ({len(clipped)}, 2), got {targets.shape}")
+    workers = max(1, min(workers or os.cpu_count() or 1, len(clipped)))
+    sim = simulator(physics)
+    sim.set_threads(workers if workers > 1 else 0)
+    base = seed if seed is not None else 0
+    out: list[dict] = []
+    group = THROWS_PER_WORKER * workers
+    for lo in range(0, len(clipped), group):
+        idx = range(lo, min(lo + group, len(clipped)))
+        rngs = [np.random.default_rng([base, first_index + i]) for i in idx]
+        for i, result in zip(idx, sim.execute_many(clipped[lo : idx.stop], targets[lo : idx.stop], rngs)):
+            info = result.info()
+            info["action_clipped"] = bool(was_clipped[i])
+            info["target"] = targets[i].copy()
+            out.append(info)
         if progress is not None:
-            progress(1)
-        return info
-
-    if workers == 1:
-        return [one(i) for i in range(len(thetas))]
-    with ThreadPoolExecutor(max_workers=workers) as pool:
-        return list(pool.map(one, range(len(thetas))))
+            progress(len(idx))
+    return out

@@ -69,6 +69,19 @@ def action_bounds() -> tuple[np.ndarray, np.ndarray]:
     return low.astype(np.float32), high.astype(np.float32)
 
 
+def check_target(target, area: TargetArea = TARGET_AREA) -> np.ndarray:
+    """``target`` as a float array ``(2,)``; ``ValueError`` if not finite or outside ``area``."""
+    target = np.asarray(target, dtype=float)
+    if target.shape != (2,) or not np.all(np.isfinite(target)):
+        raise ValueError(f"target must be two finite numbers (distance, height), got {target}")
+    if np.any(target < area.low - 1e-6) or np.any(target > area.high + 1e-6):
+        raise ValueError(
+            f"target {target.tolist()} is outside the target area: distance "
+            f"{area.distance} m, height {area.height} m"
+        )
+    return target
+
+
 class TalosThrowEnv(gym.Env):
     """TALOS throws a ball at a basket with a Cartesian DMP; one step is one whole throw.
 
@@ -177,14 +190,7 @@ class TalosThrowEnv(gym.Env):
         super().reset(seed=seed)
         options = dict(options or {})
         if "target" in options:
-            target = np.asarray(options.pop("target"), dtype=float)
-            if target.shape != (2,) or not np.all(np.isfinite(target)):
-                raise ValueError(f"target must be two finite numbers (distance, height), got {target}")
-            if np.any(target < self.target_area.low - 1e-6) or np.any(target > self.target_area.high + 1e-6):
-                raise ValueError(
-                    f"target {target.tolist()} is outside the target area: distance "
-                    f"{self.target_area.distance} m, height {self.target_area.height} m"
-                )
+            target = check_target(options.pop("target"), self.target_area)
         else:
             target = self.np_random.uniform(self.target_area.low, self.target_area.high)
         self._record_next = bool(options.pop("record_trajectory", self.record_trajectory))

@@ -1,0 +1,143 @@
+"""A batched vector env behind ``gym.make_vec(id, num_envs=K, vectorization_mode="vector_entry_point")``.
+
+One step throws ``K`` balls with one :meth:`ThrowSimulator.execute_many` call (batched IK,
+``mujoco.rollout`` over all throws on ``workers`` threads). Sub-env ``i`` behaves exactly like
+``gym.make(id)`` reset with the same seed (tested): its own RNG draws its targets and its
+execution noise. Every step ends every episode, so the vector env resets in the same step
+(``AutoresetMode.SAME_STEP``): the returned observations are the new targets, the throw's
+info is in ``infos["final_info"]`` as with ``SyncVectorEnv(..., autoreset_mode=SAME_STEP)``.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium.utils import seeding
+from gymnasium.vector.utils import batch_space
+
+from throwing_env.env import INVALID_PENALTY, TARGET_AREA, action_bounds, check_target
+from throwing_env.physics import NOMINAL, REALITY_GAP, PhysicsParams
+
+
+class TalosThrowVectorEnv(gym.vector.VectorEnv):
+    """``num_envs`` throwing envs stepped as one batch (see the module docstring).
+
+    Arguments as ``TalosThrowEnv`` (``physics``, ``base_physics``) plus ``workers``: MuJoCo
+    rollout threads (default: the number of CPUs, at most ``num_envs``). Rendering and
+    trajectory recording are single-env features."""
+
+    metadata = {"autoreset_mode": gym.vector.AutoresetMode.SAME_STEP, "render_modes": []}
+
+    def __init__(
+        self,
+        num_envs: int,
+        physics: PhysicsParams | dict[str, Any] | None = None,
+        base_physics: PhysicsParams = NOMINAL,
+        workers: int | None = None,
+        render_mode: str | None = None,
+    ) -> None:
+        import os
+
+        from throwing_env.batch import check_actions, simulator
+
+        if not isinstance(num_envs, int | np.integer) or num_envs < 1:
+            raise ValueError(f"num_envs must be a positive integer, got {num_envs!r}")
+        if render_mode is not None:
+            raise ValueError("the vector env does not render; use gym.make for rendering")
+        if isinstance(physics, PhysicsParams):
+            self.physics = physics
+        elif physics is None or isinstance(physics, dict):
+            self.physics = base_physics.replace(physics)
+        else:
+            raise ValueError(f"physics must be a dict of overrides or a PhysicsParams, got {type(physics)}")
+        self._check_actions = check_actions
+        self.num_envs = int(num_envs)
+        self.render_mode = None
+        self.target_area = TARGET_AREA
+        low, high = action_bounds()
+        self.single_action_space = gym.spaces.Box(low, high, dtype=np.float32)
+        self.single_observation_space = gym.spaces.Box(TARGET_AREA.low, TARGET_AREA.high, dtype=np.float32)
+        self.action_space = batch_space(self.single_action_space, self.num_envs)
+        self.observation_space = batch_space(self.single_observation_space, self.num_envs)
+        self.simulator = simulator(self.physics)
+        workers = max(1, min(workers or os.cpu_count() or 1, self.num_envs))
+        self.simulator.set_threads(workers if workers > 1 else 0)
+        self._rngs: list[np.random.Generator | None] = [None] * self.num_envs
+        self._targets = np.tile([1.5, 0.5], (self.num_envs, 1))
+
+    def _rng(self, i: int) -> np.random.Generator:
+        if self._rngs[i] is None:
+            self._rngs[i], _ = seeding.np_random()
+        return self._rngs[i]
+
+    def _draw_target(self, i: int) -> None:
+        self._targets[i] = self._rng(i).uniform(self.target_area.low, self.target_area.high)
+
+    def reset(self, *, seed: int | list[int | None] | None = None, options: dict[str, Any] | None = None):
+        """``seed``: one int (sub-env ``i`` gets ``seed + i``, as in ``SyncVectorEnv``) or one
+        per sub-env. ``options={"target": (d, h)}`` or ``{"targets": (K, 2)}`` set targets."""
+        if seed is None:
+            seeds = [None] * self.num_envs
+        elif isinstance(seed, int | np.integer):
+            seeds = [int(seed) + i for i in range(self.num_envs)]
+        else:
+            seeds = list(seed)
+            if len(seeds) != self.num_envs:
+                raise ValueError(f"need {self.num_envs} seeds, got {len(seeds)}")
+        for i, s in enumerate(seeds):
+            if s is not None:
+                self._rngs[i], _ = seeding.np_random(s)
+        options = dict(options or {})
+        targets = None
+        if "target" in options:
+            targets = np.tile(np.asarray(options.pop("target"), dtype=float), (self.num_envs, 1))
+        elif "targets" in options:
+            targets = np.asarray(options.pop("targets"), dtype=float)
+            if targets.shape != (self.num_envs, 2):
+                raise ValueError(f"targets must have shape ({self.num_envs}, 2), got {targets.shape}")
+        if options:
+            raise ValueError(f"unknown reset option(s) {sorted(options)}; known: target, targets")
+        for i in range(self.num_envs):
+            if targets is None:
+                self._draw_target(i)
+            else:
+                self._targets[i] = check_target(targets[i], self.target_area)
+        return self._targets.astype(np.float32), {}
+
+    def step(self, actions):
+        actions = np.asarray(actions, dtype=float)
+        if actions.shape != self.action_space.shape:
+            raise ValueError(f"actions must have shape {self.action_space.shape}, got {actions.shape}")
+        if not np.all(np.isfinite(actions)):
+            raise ValueError("actions contain NaN or inf values")
+        thetas, clipped = self._check_actions(actions)
+        results = self.simulator.execute_many(
+            thetas, self._targets, [self._rng(i) for i in range(self.num_envs)]
+        )
+        rewards = np.array([-float(r.error) if r.valid else -INVALID_PENALTY for r in results])
+        final_obs = self._targets.astype(np.float32)
+        final_info: dict[str, Any] = {}
+        infos: dict[str, Any] = {}
+        for i, result in enumerate(results):
+            info = result.info()
+            info["action_clipped"] = bool(clipped[i])
+            info["target"] = self._targets[i].copy()
+            final_info = self._add_info(final_info, info, i)
+            self._draw_target(i)  # same-step autoreset: a new target from this sub-env's RNG
+        infos["final_info"] = final_info
+        infos["_final_info"] = np.ones(self.num_envs, dtype=bool)
+        infos["final_obs"] = np.array(list(final_obs), dtype=object)
+        infos["_final_obs"] = np.ones(self.num_envs, dtype=bool)
+        terminated = np.ones(self.num_envs, dtype=bool)
+        truncated = np.zeros(self.num_envs, dtype=bool)
+        return self._targets.astype(np.float32), rewards, terminated, truncated, infos
+
+    @property
+    def targets(self) -> np.ndarray:
+        return self._targets.copy()
+
+
+def make_reality_gap_vector_env(num_envs: int, **kwargs) -> TalosThrowVectorEnv:
+    return TalosThrowVectorEnv(num_envs, base_physics=REALITY_GAP, **kwargs)
