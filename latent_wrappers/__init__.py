@@ -9,5 +9,13 @@ from gymnasium.envs.registration import register
 
 import throwing_env  # noqa: F401  (the base ids the wrappers build on)
 
-register(id="throwing/TalosThrowLatent-v0", entry_point="latent_wrappers.envs:make_latent_env")
-register(id="throwing/TalosThrowResidual-v0", entry_point="latent_wrappers.envs:make_residual_env")
+register(
+    id="throwing/TalosThrowLatent-v0",
+    entry_point="latent_wrappers.envs:make_latent_env",
+    vector_entry_point="latent_wrappers.envs:make_latent_vector_env",
+)
+register(
+    id="throwing/TalosThrowResidual-v0",
+    entry_point="latent_wrappers.envs:make_residual_env",
+    vector_entry_point="latent_wrappers.envs:make_residual_vector_env",
+)

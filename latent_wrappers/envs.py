@@ -12,7 +12,12 @@ import gymnasium as gym
 from latent_wrappers.codecs import AECodec, Codec, PCACodec
 from latent_wrappers.databases import data_dir, load_database, load_gpr
 from latent_wrappers.gpr import ThrowGPR
-from latent_wrappers.wrappers import LatentActionWrapper, ResidualActionWrapper
+from latent_wrappers.wrappers import (
+    LatentActionWrapper,
+    LatentVectorWrapper,
+    ResidualActionWrapper,
+    ResidualVectorWrapper,
+)
 
 #: Shipped codecs: name -> (file, training database, kind).
 SHIPPED_CODECS = {
@@ -71,6 +76,12 @@ def _base(base: str, **env_kwargs) -> gym.Env:
     return gym.make(base, **env_kwargs)
 
 
+def _base_vector(base: str, num_envs: int, **env_kwargs) -> gym.vector.VectorEnv:
+    if base not in BASE_ENVS:
+        raise ValueError(f"base env must be one of {BASE_ENVS}, got {base!r}")
+    return gym.make_vec(base, num_envs=num_envs, vectorization_mode="vector_entry_point", **env_kwargs)
+
+
 def make_latent_env(
     codec: str | os.PathLike | Codec = "AE_s",
     latent: int | None = None,
@@ -92,3 +103,30 @@ def make_residual_env(
     """``TalosThrowResidual-v0``: a residual on the GPR throw for the observed target."""
     resolved = None if codec is None else resolve_codec(codec, latent)
     return ResidualActionWrapper(_base(base, **env_kwargs), resolve_gpr(gpr), resolved, scale)
+
+
+def make_latent_vector_env(
+    num_envs: int,
+    codec: str | os.PathLike | Codec = "AE_s",
+    latent: int | None = None,
+    base: str = BASE_ENVS[0],
+    **env_kwargs,
+) -> gym.vector.VectorEnv:
+    """Batched ``TalosThrowLatent-v0`` (``gym.make_vec(..., vectorization_mode="vector_entry_point")``)."""
+    return LatentVectorWrapper(_base_vector(base, num_envs, **env_kwargs), resolve_codec(codec, latent))
+
+
+def make_residual_vector_env(
+    num_envs: int,
+    gpr: str | os.PathLike | ThrowGPR = "gpr_ae",
+    codec: str | os.PathLike | Codec | None = None,
+    latent: int | None = None,
+    scale=None,
+    base: str = BASE_ENVS[0],
+    **env_kwargs,
+) -> gym.vector.VectorEnv:
+    """Batched ``TalosThrowResidual-v0``."""
+    resolved = None if codec is None else resolve_codec(codec, latent)
+    return ResidualVectorWrapper(
+        _base_vector(base, num_envs, **env_kwargs), resolve_gpr(gpr), resolved, scale
+    )

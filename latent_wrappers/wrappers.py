@@ -114,3 +114,96 @@ class ResidualActionWrapper(gym.ActionWrapper):
         info["theta"], info["gpr_theta"] = theta, gpr_theta
         self._set_target(obs)  # a vector env's same-step autoreset may bring a new target
         return obs, reward, terminated, truncated, info
+
+
+def _final_info(infos: dict, key: str, values: np.ndarray) -> None:
+    """Add per-sub-env ``values`` under ``infos["final_info"][key]`` (Gymnasium's layout)."""
+    final = infos.setdefault("final_info", {})
+    final[key] = values
+    final[f"_{key}"] = np.ones(len(values), dtype=bool)
+
+
+class LatentVectorWrapper(gym.vector.VectorWrapper):
+    """:class:`LatentActionWrapper` for a batched vector env: each row is decoded on its own
+    (so a vector step equals the single-env steps), the throws are stepped as one batch."""
+
+    def __init__(self, env: gym.vector.VectorEnv, codec: Codec) -> None:
+        super().__init__(env)
+        if codec.input_dim != env.single_action_space.shape[0]:
+            raise ValueError(
+                f"codec decodes {codec.input_dim} parameters, the env takes {env.single_action_space.shape}"
+            )
+        self.codec = codec
+        self.single_action_space = spaces.Box(
+            codec.latent_low.astype(np.float32), codec.latent_high.astype(np.float32), dtype=np.float32
+        )
+        self.action_space = gym.vector.utils.batch_space(self.single_action_space, env.num_envs)
+
+    def step(self, actions):
+        z = np.asarray(actions, dtype=float)
+        if z.ndim != 2 or len(z) != self.num_envs:
+            raise ValueError(f"latent actions must have shape {self.action_space.shape}, got {z.shape}")
+        thetas = np.stack([self.codec.decode(_check(a, self.single_action_space.shape, "latent")) for a in z])
+        obs, rewards, terminated, truncated, infos = self.env.step(thetas)
+        _final_info(infos, "theta", thetas)
+        _final_info(infos, "latent", z.copy())
+        return obs, rewards, terminated, truncated, infos
+
+
+class ResidualVectorWrapper(gym.vector.VectorWrapper):
+    """:class:`ResidualActionWrapper` for a batched vector env (same actions, same scale,
+    each sub-env's GPR throw from its own observed target)."""
+
+    def __init__(
+        self,
+        env: gym.vector.VectorEnv,
+        gpr: ThrowGPR,
+        codec: Codec | None = None,
+        scale: float | np.ndarray | None = None,
+    ) -> None:
+        super().__init__(env)
+        # The single-env wrapper's checks and default scale, on one sub-env's spaces.
+        probe = ResidualActionWrapper(_SpacesOnly(env), gpr, codec, scale)
+        self.gpr, self.codec, self.scale = gpr, codec, probe.scale
+        self.single_action_space = probe.action_space
+        self.action_space = gym.vector.utils.batch_space(self.single_action_space, env.num_envs)
+        self._base: list | None = None
+
+    def _set_targets(self, obs) -> None:
+        self._base = []
+        for target in np.asarray(obs, dtype=float):
+            theta = self.gpr.predict(target)
+            self._base.append((theta, None if self.codec is None else self.codec.encode(theta)))
+
+    def reset(self, **kwargs):
+        obs, info = self.env.reset(**kwargs)
+        self._set_targets(obs)
+        return obs, info
+
+    def step(self, actions):
+        if self._base is None:
+            raise gym.error.ResetNeeded("call reset() before step()")
+        a = np.asarray(actions, dtype=float)
+        if a.ndim != 2 or len(a) != self.num_envs:
+            raise ValueError(f"residual actions must have shape {self.action_space.shape}, got {a.shape}")
+        thetas, bases = [], []
+        for row, (theta, z0) in zip(a, self._base, strict=True):
+            row = _check(row, self.single_action_space.shape, "residual")
+            if self.codec is None:
+                thetas.append(theta + self.scale * row)
+            else:
+                thetas.append(theta + (self.codec.decode(z0 + self.scale * row) - self.codec.decode(z0)))
+            bases.append(theta.copy())
+        thetas = np.stack(thetas)
+        obs, rewards, terminated, truncated, infos = self.env.step(thetas)
+        _final_info(infos, "theta", thetas)
+        _final_info(infos, "gpr_theta", np.stack(bases))
+        self._set_targets(obs)  # same-step autoreset: new targets
+        return obs, rewards, terminated, truncated, infos
+
+
+class _SpacesOnly(gym.Env):
+    """A stand-in with a vector env's single spaces, to reuse a single-env wrapper's set-up."""
+
+    def __init__(self, env: gym.vector.VectorEnv) -> None:
+        self.action_space, self.observation_space = env.single_action_space, env.single_observation_space

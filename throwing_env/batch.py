@@ -74,7 +74,8 @@ def throw_batch(
     for lo in range(0, len(clipped), group):
         idx = range(lo, min(lo + group, len(clipped)))
         rngs = [np.random.default_rng([base, first_index + i]) for i in idx]
-        for i, result in zip(idx, sim.execute_many(clipped[lo : idx.stop], targets[lo : idx.stop], rngs)):
+        results = sim.execute_many(clipped[lo : idx.stop], targets[lo : idx.stop], rngs)
+        for i, result in zip(idx, results, strict=True):
             info = result.info()
             info["action_clipped"] = bool(was_clipped[i])
             info["target"] = targets[i].copy()

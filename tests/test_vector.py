@@ -1,0 +1,91 @@
+"""Batched vector envs (``vector_entry_point``) and the batch API: equal to single throws."""
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import latent_wrappers  # noqa: F401  (registers the latent and residual ids)
+import throwing_env  # noqa: F401
+from throwing_env.env import default_throw
+
+IDS = sorted(i for i in gym.registry if i.startswith("throwing/"))
+K = 3
+
+
+def _actions(env_id: str, space: gym.spaces.Box, seed: int) -> np.ndarray:
+    if env_id.endswith(("TalosThrow-v0", "TalosThrowRealityGap-v0")):
+        actions = np.stack([default_throw()] * K).astype(np.float32)
+        actions[1, 75], actions[2, 75] = 0.7, 1.0
+        return actions
+    rng = np.random.default_rng(seed)
+    return np.clip(rng.normal(0, 0.1, (K, *space.shape)), space.low, space.high).astype(np.float32)
+
+
+def _equal_infos(a: dict, b: dict, keys) -> None:
+    for key in keys:
+        np.testing.assert_array_equal(np.asarray(a[key]), np.asarray(b[key]), err_msg=key)
+
+
+@pytest.mark.parametrize("env_id", IDS)
+def test_vector_step_equals_single_env_steps(env_id):
+    assert {"throwing/TalosThrow-v0", "throwing/TalosThrowLatent-v0"} <= set(IDS)
+    vec = gym.make_vec(env_id, num_envs=K, vectorization_mode="vector_entry_point")
+    assert vec.metadata["autoreset_mode"] == gym.vector.AutoresetMode.SAME_STEP
+    assert vec.num_envs == K and vec.action_space.shape[0] == K
+    obs, _ = vec.reset(seed=7)
+    actions = _actions(env_id, vec.single_action_space, 1)
+    singles = [gym.make(env_id) for _ in range(K)]
+    for i, env in enumerate(singles):
+        o, _ = env.reset(seed=7 + i)
+        np.testing.assert_array_equal(o, obs[i])
+    for _ in range(2):  # the second step starts from the same-step autoreset's targets
+        obs, rewards, terminated, truncated, infos = vec.step(actions)
+        assert terminated.all() and not truncated.any()
+        final = infos["final_info"]
+        for i, env in enumerate(singles):
+            _, reward, _, _, info = env.step(actions[i])
+            assert reward == rewards[i]
+            keys = [k for k in info if k not in ("invalid_reason", "trajectory")]
+            _equal_infos(info, {k: final[k][i] for k in keys}, keys)
+            assert info["invalid_reason"] == final["invalid_reason"][i]
+            o, _ = env.reset()
+            np.testing.assert_array_equal(o, obs[i])  # the new target is the same
+    vec.close()
+
+
+def test_vector_env_checks_its_input():
+    vec = gym.make_vec("throwing/TalosThrow-v0", num_envs=2, vectorization_mode="vector_entry_point")
+    vec.reset(seed=0)
+    with pytest.raises(ValueError, match="shape"):
+        vec.step(np.zeros((3, 76)))
+    bad = np.stack([default_throw()] * 2)
+    bad[0, 3] = np.nan
+    with pytest.raises(ValueError, match="NaN"):
+        vec.step(bad)
+    with pytest.raises(ValueError, match="outside the target area"):
+        vec.reset(options={"target": (5.0, 0.5)})
+    with pytest.raises(ValueError, match="num_envs"):
+        gym.make_vec("throwing/TalosThrow-v0", num_envs=0, vectorization_mode="vector_entry_point")
+
+
+def test_batch_results_do_not_depend_on_workers_or_batch():
+    from throwing_env.batch import throw_batch
+    from throwing_env.env import action_bounds
+
+    low, high = action_bounds()
+    rng = np.random.default_rng(3)
+    thetas = np.vstack([default_throw()[None], rng.uniform(low, high, (5, low.size))])
+    thetas[1:, 75] = rng.uniform(0.6, 1.2, 5)
+    targets = rng.uniform([1.0, 0.2], [1.9, 1.0], (6, 2))
+    from throwing_env.physics import REALITY_GAP
+
+    one = throw_batch(thetas, targets, physics=REALITY_GAP, workers=1, seed=4)
+    two = throw_batch(thetas, targets, physics=REALITY_GAP, workers=2, seed=4)
+    split = throw_batch(thetas[:2], targets[:2], physics=REALITY_GAP, workers=2, seed=4) + throw_batch(
+        thetas[2:], targets[2:], physics=REALITY_GAP, workers=2, seed=4, first_index=2
+    )
+    for a, b, c in zip(one, two, split, strict=True):
+        keys = list(a)
+        _equal_infos(a, b, keys)
+        _equal_infos(a, c, keys)
+    assert sum(info["valid"] for info in one) >= 1
