@@ -151,7 +151,7 @@ def test_invalid_throw_gets_penalty_and_next_reset_works(default_throw):
     env.reset(seed=0)
     low, high = action_bounds()
     wild = np.array(default_throw, copy=True)
-    wild[50:75] = np.where(np.arange(25) % 2, high[50:75], low[50:75])  # jagged wrist rotation
+    wild[:75] = np.where(np.arange(75) % 2, high[:75], low[:75])  # jagged in every weight
     wild[75] = 0.55
     _, reward, terminated, _, info = env.step(wild)
     assert terminated and not info["valid"]

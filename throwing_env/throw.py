@@ -449,12 +449,13 @@ def _knots(n: int) -> np.ndarray:
     return np.unique(np.round(np.linspace(0, n - 1, int(np.ceil((n - 1) / IK_STRIDE)) + 1)).astype(int))
 
 
-@functools.lru_cache(maxsize=16)
-def _spline_maps(n: int, dt: float) -> tuple[np.ndarray, np.ndarray]:
-    """The clamped cubic spline through the knots of ``n`` samples as two linear maps
-    ``(n, K)`` from knot values to sample values and derivatives: the same spline as
-    ``scipy.interpolate.CubicSpline(..., bc_type="clamped")`` (tested), without its per-call
-    overhead."""
+@functools.lru_cache(maxsize=256)
+def _spline_basis(n: int, dt: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The clamped cubic spline through the knots of ``n`` samples, as small linear maps:
+    knot slopes from knot values ``(K, K)``, each sample's interval ``(n,)``, and its Hermite
+    weights of the interval's end values and slopes for value and derivative ``(n, 4)``. The
+    same spline as ``scipy.interpolate.CubicSpline(..., bc_type="clamped")`` (tested),
+    without its per-call overhead; a few kB per ``n``."""
     k = _knots(n)
     t = k * dt
     h = np.diff(t)
@@ -471,24 +472,28 @@ def _spline_maps(n: int, dt: float) -> tuple[np.ndarray, np.ndarray]:
     seg = np.clip(np.searchsorted(t, times, side="right") - 1, 0, m - 2)
     hs = h[seg]
     u = (times - t[seg]) / hs
-    rows = np.arange(n)
-    maps = []
-    for w in (
-        (2 * u**3 - 3 * u**2 + 1, (u**3 - 2 * u**2 + u) * hs, -2 * u**3 + 3 * u**2, (u**3 - u**2) * hs),
-        ((6 * u**2 - 6 * u) / hs, 3 * u**2 - 4 * u + 1, (-6 * u**2 + 6 * u) / hs, 3 * u**2 - 2 * u),
-    ):  # Hermite weights of the interval's end values and end slopes
-        out = w[1][:, None] * slopes[seg] + w[3][:, None] * slopes[seg + 1]
-        out[rows, seg] += w[0]
-        out[rows, seg + 1] += w[2]
-        maps.append(out)
-    return maps[0], maps[1]
+    u2, u3 = u * u, u * u * u
+    value = np.stack([2 * u3 - 3 * u2 + 1, (u3 - 2 * u2 + u) * hs, -2 * u3 + 3 * u2, (u3 - u2) * hs], 1)
+    deriv = np.stack([(6 * u2 - 6 * u) / hs, 3 * u2 - 4 * u + 1, (6 * u - 6 * u2) / hs, 3 * u2 - 2 * u], 1)
+    return slopes, seg, value, deriv
 
 
 def clamped_spline(n: int, dt: float, q_knots: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Values and derivatives ``(n, D)`` at ``n`` samples of the clamped cubic spline through
     ``q_knots`` ``(K, D)`` at the knots of :func:`_knots`."""
-    value, deriv = _spline_maps(n, dt)
-    return value @ q_knots, deriv @ q_knots
+    slopes, seg, value, deriv = _spline_basis(n, dt)
+    ends = np.concatenate([q_knots, slopes @ q_knots], axis=1)  # (K, 2D): values, slopes
+    left, right = ends[seg], ends[seg + 1]
+    d = q_knots.shape[1]
+    out = []
+    for w in (value, deriv):
+        out.append(
+            w[:, :1] * left[:, :d]
+            + w[:, 1:2] * left[:, d:]
+            + w[:, 2:3] * right[:, :d]
+            + w[:, 3:] * right[:, d:]
+        )
+    return out[0], out[1]
 
 
 def _knot_frame(layout: PlanarThrowLayout):
