@@ -2,7 +2,8 @@
 
 The floor is the same number of ``mj_step`` calls (one MuJoCo rollout, in C) on the same
 compiled model with precomputed controls, and nothing else; ``throughput_ratio`` is env
-throws per second over floor throws per second, measured in the same run.
+throws per second over floor throws per second, measured in the same run (interleaved throw by throw);
+``planning_fraction`` is the CDMP + IK + spline time over the env step time.
 """
 
 from __future__ import annotations
@@ -51,42 +52,58 @@ def run(args: argparse.Namespace) -> dict:
     env.reset(seed=args.seed)
     area = env.unwrapped.target_area
     targets = env.unwrapped.np_random.uniform(area.low, area.high, (args.n, 2))
-
-    steps = []
-    start = time.perf_counter()
-    for action, target in zip(actions, targets, strict=True):
-        env.reset(options={"target": target})
-        steps.append(env.step(action)[4]["n_physics_steps"])
-    t_env = time.perf_counter() - start
-
-    # Physics floor: the same step counts, one rollout each, controls precomputed.
     sim = env.unwrapped.simulator
     model, data = sim.model, mujoco.MjData(sim.model)
     runner = mujoco.rollout.Rollout(nthread=0)
     hold = sim.initial_state[1 : 1 + 7]
-    controls = [np.repeat(hold[None], k, axis=0)[None] for k in steps]
-    start = time.perf_counter()
-    for ctrl in controls:
+
+    # Env steps interleaved with their physics floor (the same number of mj_step calls in
+    # one rollout, controls precomputed), so that a load change on a shared machine hits both.
+    t_env = t_floor = t_plan = 0.0
+    steps = []
+    for action, target in zip(actions, targets, strict=True):
+        env.reset(options={"target": target})
+        start = time.perf_counter()
+        info = env.step(action)[4]
+        t_env += time.perf_counter() - start
+        steps.append(info["n_physics_steps"])
+        ctrl = np.repeat(hold[None, None], steps[-1], axis=1)
+        start = time.perf_counter()
         runner.rollout([model], [data], sim.initial_state[None], ctrl, nstep=ctrl.shape[1], skip_checks=True)
-    t_floor = time.perf_counter() - start
+        t_floor += time.perf_counter() - start
+        start = time.perf_counter()
+        sim.plan(np.asarray(action, dtype=float))
+        t_plan += time.perf_counter() - start
 
     workers = args.workers or os.cpu_count() or 1
-    throw_batch(actions[:workers], targets[:workers], workers=workers)  # warm the threads' simulators
-    start = time.perf_counter()
-    throw_batch(actions, targets, workers=1)
-    t_single = time.perf_counter() - start
-    start = time.perf_counter()
-    throw_batch(actions, targets, workers=workers)
-    t_batch = time.perf_counter() - start
+    throw_batch(actions[:workers], targets[:workers], workers=workers)  # warm up
+    t_single = t_batch = 0.0
+    for lo in range(0, args.n, 20):  # alternated, for the same reason
+        part = slice(lo, lo + 20)
+        start = time.perf_counter()
+        throw_batch(actions[part], targets[part], workers=1)
+        t_single += time.perf_counter() - start
+        start = time.perf_counter()
+        throw_batch(actions[part], targets[part], workers=workers)
+        t_batch += time.perf_counter() - start
     n = args.n
+    by_size = {}
+    for size in (1, 4, 16, 64):
+        if size <= n:
+            start = time.perf_counter()
+            for lo in range(0, n - size + 1, size):
+                throw_batch(actions[lo : lo + size], targets[lo : lo + size], workers=workers)
+            by_size[str(size)] = (n // size) * size / (time.perf_counter() - start)
     return {
         "n_throws": n,
         "mean_physics_steps": float(np.mean(steps)),
         "throws_per_s": n / t_env,
         "physics_floor_throws_per_s": n / t_floor,
         "throughput_ratio": t_floor / t_env,
+        "planning_fraction": t_plan / t_env,
         "batch_workers": workers,
         "batch_throws_per_s": n / t_batch,
         "single_thread_throws_per_s": n / t_single,
         "batch_speedup": t_single / t_batch,
+        "batch_throws_per_s_by_batch_size": by_size,
     }

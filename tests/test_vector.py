@@ -89,3 +89,13 @@ def test_batch_results_do_not_depend_on_workers_or_batch():
         _equal_infos(a, b, keys)
         _equal_infos(a, c, keys)
     assert sum(info["valid"] for info in one) >= 1
+
+
+def test_import_is_light():
+    import subprocess
+    import sys
+
+    heavy = "{'mujoco', 'pinocchio', 'torch', 'scipy'}"
+    code = f"import sys, throwing_env; print(sorted({heavy} & set(sys.modules)))"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    assert out.strip() == "[]"

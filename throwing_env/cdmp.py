@@ -33,7 +33,6 @@ from dataclasses import dataclass
 from typing import Literal
 
 import numpy as np
-from scipy.signal import lfilter
 
 from throwing_env import quaternion as quat
 
@@ -462,6 +461,8 @@ class CDMP:
         :func:`scipy.signal.lfilter` call per distinct ``h`` runs it in C. Batches with many
         distinct ``h`` step the same equations in one vectorised loop instead.
         """
+        from scipy.signal import lfilter  # here, not at import: scipy.signal takes ~0.4 s to import
+
         a, b = self.config.alpha_z, self.config.beta_z
         y = np.empty_like(forcing)
         groups = np.unique(ratio)
