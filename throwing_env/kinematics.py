@@ -124,45 +124,52 @@ class ArmChain:
         # Placement times the joint rotation R_a(q) = P + cos q (I - P) + sin q [a]x (Rodrigues,
         # P = a a^T) is affine in (cos q, sin q): three constant matrices per joint, so the seven
         # local transforms of a batch are three array operations.
-        fixed, cos, sin = [], [], []
-        for rot, a in zip(rotations, self.axis_index, strict=True):
+        fixed, cos, sin = (np.zeros((len(rotations), 4, 4)) for _ in range(3))
+        for j, (rot, a) in enumerate(zip(rotations, self.axis_index, strict=True)):
             axis = np.eye(3)[a]
             proj = np.outer(axis, axis)
             skew = np.cross(np.eye(3), axis)  # [a]x: skew @ v = a x v
-            fixed.append(rot @ proj)
-            cos.append(rot @ (np.eye(3) - proj))
-            sin.append(rot @ skew)
-        self._fixed, self._cos, self._sin = np.array(fixed), np.array(cos), np.array(sin)
+            fixed[j, :3, :3], fixed[j, :3, 3], fixed[j, 3, 3] = rot @ proj, self.translations[j], 1.0
+            cos[j, :3, :3] = rot @ (np.eye(3) - proj)
+            sin[j, :3, :3] = rot @ skew
+        # (7, 3, 16): [1, cos q, sin q] @ this = the joint's flattened local 4 x 4 transform.
+        self._affine = np.stack([fixed, cos, sin], axis=1).reshape(len(rotations), 3, 16)
         placement = model.frames[frame].placement
         if model.frames[frame].parentJoint != model.njoints - 1:
             raise RuntimeError("the hand frame is not on the last arm joint")
-        self.hand_rotation, self.hand_translation = placement.rotation.copy(), placement.translation.copy()
+        self.hand = np.eye(4)
+        self.hand[:3, :3], self.hand[:3, 3] = placement.rotation, placement.translation
         self.lower = model.lowerPositionLimit.copy()
         self.upper = model.upperPositionLimit.copy()
+        self._unit = np.eye(3)[self.axis_index][:, :, None]  # (7, 3, 1) joint axes, local frames
 
     def forward(self, q: np.ndarray, jacobian: bool = False):
-        """Hand position ``(..., 3)`` and rotation ``(..., 3, 3)`` in ``base_link``; with
-        ``jacobian=True`` also the ``(..., 6, 7)`` Jacobian (LOCAL_WORLD_ALIGNED: linear rows
-        first, then angular)."""
+        """Hand position ``(K, 3)`` and rotation ``(K, 3, 3)`` in ``base_link`` for ``q``
+        ``(K, 7)``; with ``jacobian=True`` also the ``(K, 6, 7)`` Jacobian (LOCAL_WORLD_ALIGNED:
+        linear rows first, then angular). Joint-major arrays: one ``(K, 4, 4)`` product per joint."""
         q = np.asarray(q, dtype=float)
-        shape = q.shape[:-1]
-        local = self._fixed + np.cos(q)[..., None, None] * self._cos + np.sin(q)[..., None, None] * self._sin
-        n = len(self.axis_index)
-        origins = np.empty((*shape, 3, n))
-        axes = np.empty((*shape, 3, n))
-        rot = local[..., 0, :, :]
-        pos = np.broadcast_to(self.translations[0], (*shape, 3))
-        for j, a in enumerate(self.axis_index):
-            if j:
-                pos = pos + rot @ self.translations[j]
-                rot = rot @ local[..., j, :, :]
-            origins[..., j] = pos
-            axes[..., j] = rot[..., a]
-        hand_pos = pos + rot @ self.hand_translation
-        hand_rot = rot @ self.hand_rotation
+        n, k = len(self.axis_index), len(q)
+        trig = np.empty((n, k, 3))
+        trig[..., 0] = 1.0
+        trig[..., 1] = np.cos(q).T
+        trig[..., 2] = np.sin(q).T
+        local = (trig @ self._affine).reshape(n, k, 4, 4)
+        frames = [local[0]]
+        for j in range(1, n):
+            frames.append(frames[-1] @ local[j])
+        hand = frames[-1] @ self.hand
+        hand_pos, hand_rot = hand[:, :3, 3], hand[:, :3, :3]
         if not jacobian:
             return hand_pos, hand_rot
-        jac = np.concatenate([np.cross(axes, hand_pos[..., :, None] - origins, axis=-2), axes], axis=-2)
+        stacked = np.stack(frames)  # (7, K, 4, 4)
+        axes = stacked[np.arange(n), :, :3, self.axis_index]  # (7, K, 3)
+        r = hand_pos - stacked[:, :, :3, 3]  # from each joint origin to the hand
+        out = np.empty((n, k, 6))
+        out[..., 0] = axes[..., 1] * r[..., 2] - axes[..., 2] * r[..., 1]  # axis x r
+        out[..., 1] = axes[..., 2] * r[..., 0] - axes[..., 0] * r[..., 2]
+        out[..., 2] = axes[..., 0] * r[..., 1] - axes[..., 1] * r[..., 0]
+        out[..., 3:] = axes
+        jac = out.transpose(1, 2, 0)
         return hand_pos, hand_rot, jac
 
 

@@ -21,8 +21,9 @@ from throwing_env.robot import ARM_JOINTS, compile_model
 
 #: The trajectory keeps running this long after tau while the primitive settles on its goal (s).
 SETTLE_TIME = 0.25
-#: Joint references come from IK at every this many control samples, cubic-spline interpolated.
-IK_STRIDE = 16
+#: Joint references come from IK at every this many control samples, cubic-spline interpolated
+#: (10: the hand stays within 0.4 mm / 0.02 deg of the CDMP between knots; 16 reached 2.2 mm).
+IK_STRIDE = 10
 #: A throw whose IK misses a knot by more than this is invalid (m, rad).
 IK_POSITION_TOL, IK_ORIENTATION_TOL = 1e-3, 1e-2
 #: The ball counts as released once it is this far from the cup's rest point and stays out (m).

@@ -1,0 +1,106 @@
+"""The vectorised planner: numpy arm chain vs pinocchio, batched IK, spline, CDMP path."""
+
+import numpy as np
+import pinocchio as pin
+import pytest
+from scipy.interpolate import CubicSpline
+
+from throwing_env.cdmp import CDMP
+from throwing_env.env import action_bounds, default_throw
+from throwing_env.kinematics import ArmChain, ArmIK, log3, solve_many
+from throwing_env.layout import DEFAULT_LAYOUT
+from throwing_env.physics import NOMINAL
+from throwing_env.throw import ThrowSimulator, _knots, clamped_spline
+
+
+@pytest.fixture(scope="module")
+def sim():
+    return ThrowSimulator(NOMINAL)
+
+
+def _random_thetas(n: int, seed: int) -> np.ndarray:
+    low, high = action_bounds()
+    rng = np.random.default_rng(seed)
+    thetas = rng.uniform(low, high, (n, low.size)).astype(float)
+    thetas[:, -1] = rng.uniform(0.7, 1.3, n)
+    return thetas
+
+
+def test_chain_matches_pinocchio():
+    chain, ik = ArmChain(), ArmIK()
+    q = np.random.default_rng(0).uniform(chain.lower, chain.upper, (40, 7))
+    pos, rot, jac = chain.forward(q, jacobian=True)
+    for i, qi in enumerate(q):
+        j = pin.computeFrameJacobian(ik.model, ik.data, qi, ik.frame, pin.LOCAL_WORLD_ALIGNED)
+        pose = ik.data.oMf[ik.frame]
+        np.testing.assert_allclose(jac[i], j, atol=1e-12, rtol=0)
+        np.testing.assert_allclose(pos[i], pose.translation, atol=1e-12, rtol=0)
+        np.testing.assert_allclose(rot[i], pose.rotation, atol=1e-12, rtol=0)
+    r = np.array([pin.exp3(v) for v in np.random.default_rng(1).normal(0, 0.8, (20, 3))])
+    np.testing.assert_allclose(log3(r), [pin.log3(m) for m in r], atol=1e-10, rtol=0)
+
+
+def test_batched_ik_rows_are_independent_and_converge(sim):
+    path = DEFAULT_LAYOUT.integrate_path(sim.dmp, default_throw().astype(float), 0.002, 1.05)
+    poses = path[_knots(len(path))]
+    position, rotation = sim._knot_frame(poses)
+    q0 = sim._predict(poses)
+    q, pe, oe = solve_many(sim.ik, sim.chain, position, rotation, q0)
+    assert pe.max() < 1e-4 and oe.max() < 1e-4
+    for i in (0, 7, len(poses) - 1):  # one row alone gives the same bits
+        qi, pei, oei = solve_many(sim.ik, sim.chain, position[i : i + 1], rotation[i : i + 1], q0[i : i + 1])
+        np.testing.assert_array_equal(qi[0], q[i])
+        assert pei[0] == pe[i] and oei[0] == oe[i]
+
+
+def test_spline_matches_scipy():
+    for n in (401, 526, 876):
+        knots = _knots(n)
+        values = np.random.default_rng(n).normal(size=(len(knots), 7))
+        t = np.arange(n) * 0.002
+        ref = CubicSpline(t[knots], values, axis=0, bc_type="clamped")
+        q, qd = clamped_spline(n, 0.002, values)
+        np.testing.assert_allclose(q, ref(t), atol=1e-12, rtol=0)
+        np.testing.assert_allclose(qd, ref(t, 1), atol=1e-10, rtol=0)
+
+
+def test_planar_path_matches_full_cdmp():
+    dmp = CDMP()
+    for theta in _random_thetas(5, 2):
+        duration = theta[-1] + 0.25
+        full = DEFAULT_LAYOUT.planar_path(
+            dmp.integrate(DEFAULT_LAYOUT.to_full(theta), dt=0.002, duration=duration)
+        )
+        fast = DEFAULT_LAYOUT.integrate_path(dmp, theta, 0.002, duration)
+        assert fast.shape == full.shape
+        np.testing.assert_allclose(fast, full, atol=1e-12, rtol=0)
+
+
+def test_tracking_between_knots_within_1mm_and_a_tenth_of_a_degree(sim):
+    """The joint spline through the IK knots follows the CDMP's hand path at every control
+    sample, not only at the knots: <= 1 mm and <= 0.1 deg (documented)."""
+    checked = 0
+    for theta in np.vstack([default_throw()[None], _random_thetas(12, 3)]):
+        try:
+            _, q_ref, _, _, path = sim.plan(theta)
+        except Exception:  # an unreachable pose: nothing to track
+            continue
+        position, rotation = sim._knot_frame(path)
+        pos, rot = sim.chain.forward(q_ref)
+        assert np.linalg.norm(pos - position, axis=1).max() <= 1e-3
+        angle = np.linalg.norm(log3(rotation @ np.swapaxes(rot, -1, -2)), axis=1).max()
+        assert np.degrees(angle) <= 0.1
+        checked += 1
+    assert checked >= 5
+
+
+def test_plan_is_deterministic_and_batch_independent(sim):
+    thetas = np.vstack([default_throw()[None], _random_thetas(4, 4)])
+    together = sim.plan_many(thetas, [None] * len(thetas))
+    for theta, plan in zip(thetas, together, strict=True):
+        alone = sim.plan_many(theta[None], [None])[0]
+        if isinstance(plan, Exception):
+            assert isinstance(alone, Exception) and str(alone) == str(plan)
+            continue
+        for a, b in zip(plan, alone, strict=True):
+            np.testing.assert_array_equal(a, b)
