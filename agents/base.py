@@ -79,8 +79,9 @@ def check_budget(budget: int) -> int:
     return int(budget)
 
 
-def check_box(env: gym.Env) -> gym.spaces.Box:
-    space = env.action_space
+def check_box(env: gym.Env | gym.vector.VectorEnv) -> gym.spaces.Box:
+    """The (one sub-env's) action space, checked: a 1-D Box with finite bounds."""
+    space = env.single_action_space if isinstance(env, gym.vector.VectorEnv) else env.action_space
     if not isinstance(space, gym.spaces.Box) or len(space.shape) != 1:
         raise ValueError(f"agents need a 1-D Box action space, got {space}")
     if not (np.all(np.isfinite(space.low)) and np.all(np.isfinite(space.high))):
@@ -104,6 +105,11 @@ class EpisodicSearcher:
     def tell(self, action: np.ndarray, reward: float) -> None:
         raise NotImplementedError
 
+    def ask_batch(self, limit: int) -> list[np.ndarray]:
+        """Up to ``limit`` throws that can be thrown before any of their rewards is told. The
+        default is one: a sequential searcher (PoWER) asks after every tell."""
+        return [self.ask()]
+
     @property
     def mean(self) -> np.ndarray:
         raise NotImplementedError
@@ -123,6 +129,10 @@ class EpisodicSearcher:
         self.start(space, initial, seed)
         history = History()
         options = None if target is None else {"target": tuple(np.asarray(target, dtype=float))}
+        if isinstance(env, gym.vector.VectorEnv):
+            self._run_vector(env, space, budget, seed, options, history, progress, stop_at_hit)
+            history.extra["final_mean"] = self.mean.tolist()
+            return history
         env.reset(seed=seed, options=options)
         for _ in range(budget):
             action = self.ask()
@@ -137,3 +147,25 @@ class EpisodicSearcher:
                 env.reset(options=options)
         history.extra["final_mean"] = self.mean.tolist()
         return history
+
+    def _run_vector(self, env, space, budget, seed, options, history, progress, stop_at_hit) -> None:
+        """:meth:`run` on a vector env: each step throws :meth:`ask_batch` actions at once
+        (a CMA-ES generation), padded to ``num_envs`` with copies whose results are dropped.
+        The same-step autoreset draws new targets, so a given target is set again each step."""
+        k = env.num_envs
+        env.reset(seed=seed, options=options)
+        while len(history) < budget:
+            batch = self.ask_batch(min(k, budget - len(history)))
+            actions = np.stack(batch + [batch[-1]] * (k - len(batch))).astype(space.dtype)
+            _, rewards, _, _, infos = env.step(actions)
+            final = infos["final_info"]
+            for i, action in enumerate(batch):
+                info = {key: final[key][i] for key in ("valid", "error", "hit") if key in final}
+                history.record(action, float(rewards[i]), info)
+                self.tell(action, float(rewards[i]))
+                if progress is not None:
+                    progress(history)
+                if stop_at_hit and history.hits[-1]:
+                    return
+            if options is not None:
+                env.reset(options=options)

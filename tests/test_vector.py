@@ -99,3 +99,37 @@ def test_import_is_light():
     code = f"import sys, throwing_env; print(sorted({heavy} & set(sys.modules)))"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
     assert out.strip() == "[]"
+
+
+def test_cmaes_generation_through_the_vector_env_equals_the_sequential_run():
+    from agents.cmaes import CMAES, CMAESConfig
+
+    target = (1.5, 0.5)
+    config = CMAESConfig(popsize=4, sigma=0.05)
+    env = gym.make("throwing/TalosThrow-v0")
+    seq = CMAES(config).run(env, budget=9, seed=3, target=target, initial=default_throw(), stop_at_hit=False)
+    vec = gym.make_vec("throwing/TalosThrow-v0", num_envs=4, vectorization_mode="vector_entry_point")
+    par = CMAES(config).run(vec, budget=9, seed=3, target=target, initial=default_throw(), stop_at_hit=False)
+    assert len(seq) == len(par) == 9
+    np.testing.assert_array_equal(np.array(seq.actions), np.array(par.actions))
+    assert seq.rewards == par.rewards
+    assert seq.extra["final_mean"] == par.extra["final_mean"]
+
+
+def test_sb3_trains_on_several_envs_through_the_vector_env():
+    from agents.sb3 import SB3Agent, SB3Config
+
+    vec = gym.make_vec("throwing/TalosThrow-v0", num_envs=2, vectorization_mode="vector_entry_point")
+    history = SB3Agent("ppo", SB3Config(eval_grid=2)).run(vec, budget=16, seed=0, target=(1.5, 0.5))
+    assert len(history) >= 16
+    low, high = action_bounds_float()
+    actions = np.array(history.actions)
+    assert np.all(actions >= low - 1e-6) and np.all(actions <= high + 1e-6)
+    evaluation = history.extra["evaluation"]
+    assert len(evaluation["grid_targets"]) == 4 and "target_error_m" in evaluation
+
+
+def action_bounds_float():
+    from throwing_env.env import action_bounds
+
+    return tuple(b.astype(float) for b in action_bounds())

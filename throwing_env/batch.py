@@ -10,6 +10,7 @@ from __future__ import annotations
 import os
 import threading
 from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 
@@ -20,7 +21,7 @@ from throwing_env.throw import ThrowSimulator
 
 #: Throws per ``execute_many`` call and worker: enough to keep the threads busy in every
 #: rollout segment, few enough to bound the memory of the recorded states.
-THROWS_PER_WORKER = 16
+THROWS_PER_WORKER = 8
 
 _local = threading.local()
 
@@ -70,11 +71,8 @@ def throw_batch(
     sim.set_threads(workers if workers > 1 else 0)
     base = seed if seed is not None else 0
     out: list[dict] = []
-    group = THROWS_PER_WORKER * workers
-    for lo in range(0, len(clipped), group):
-        idx = range(lo, min(lo + group, len(clipped)))
-        rngs = [np.random.default_rng([base, first_index + i]) for i in idx]
-        results = sim.execute_many(clipped[lo : idx.stop], targets[lo : idx.stop], rngs)
+
+    def collect(idx: range, results) -> None:
         for i, result in zip(idx, results, strict=True):
             info = result.info()
             info["action_clipped"] = bool(was_clipped[i])
@@ -82,4 +80,25 @@ def throw_batch(
             out.append(info)
         if progress is not None:
             progress(len(idx))
+
+    group = THROWS_PER_WORKER * workers
+    groups = [range(lo, min(lo + group, len(clipped))) for lo in range(0, len(clipped), group)]
+
+    def prepare(idx: range):
+        rngs = [np.random.default_rng([base, first_index + i]) for i in idx]
+        return sim.prepare(clipped[idx.start : idx.stop], targets[idx.start : idx.stop], rngs)
+
+    if workers == 1:
+        for idx in groups:
+            collect(idx, sim.finish(prepare(idx)))
+        return out
+    # A two-stage pipeline: plan group j + 1 (GIL) while group j rolls out on MuJoCo's threads.
+    with ThreadPoolExecutor(max_workers=1) as pool:
+        pending = None
+        for idx in groups:
+            prepared = prepare(idx)
+            if pending is not None:
+                collect(pending[0], pending[1].result())
+            pending = (idx, pool.submit(sim.finish, prepared))
+        collect(pending[0], pending[1].result())
     return out

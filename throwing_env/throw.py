@@ -265,6 +265,12 @@ class ThrowSimulator:
         """Throws ``thetas`` ``(B, 76)`` at ``targets`` ``(B, 2)``, simulated together in
         ``mujoco.rollout`` calls (on the simulator's rollout threads). A throw's result does
         not depend on the others in the batch: :meth:`execute` is a batch of one."""
+        return self.finish(self.prepare(thetas, targets, rngs), record)
+
+    def prepare(self, thetas, targets, rngs=None) -> tuple:
+        """The planning half of :meth:`execute_many` (Python, holds the GIL): plans, limit
+        checks and controls. :meth:`finish` simulates them (mostly in MuJoCo, without the GIL),
+        so a batch pipeline can plan the next batch while this one rolls out."""
         thetas = np.asarray(thetas, dtype=float)
         targets = np.asarray(targets, dtype=float).reshape(len(thetas), 2)
         rngs = [None] * len(thetas) if rngs is None else list(rngs)
@@ -291,6 +297,11 @@ class ThrowSimulator:
                 ctrl = np.vstack([np.repeat(ctrl[:1], self.delay_steps, axis=0), ctrl])[: len(ctrl)]
             ctrl = np.clip(ctrl, self.model.actuator_ctrlrange[:, 0], self.model.actuator_ctrlrange[:, 1])
             runs.append((i, ctrl, plan, velocity_ratio))
+        return results, runs, targets
+
+    def finish(self, prepared: tuple, record: bool = False) -> list[ThrowResult]:
+        """Simulate and evaluate what :meth:`prepare` planned."""
+        results, runs, targets = prepared
         simulated = self._simulate([r[1] for r in runs], targets[[r[0] for r in runs]])
         for (i, ctrl, plan, velocity_ratio), (states, landing) in zip(runs, simulated, strict=True):
             times, q_ref, _, ik_error, path = plan

@@ -67,6 +67,14 @@ class CMAES(EpisodicSearcher):
         self._asked.append(x)
         return self.low + self.span * x
 
+    def ask_batch(self, limit: int) -> list[np.ndarray]:
+        """The rest of the current generation (at most ``limit``): all of it can be thrown
+        before its rewards are told, e.g. through a vector env in one step."""
+        out = [self.ask()]
+        while len(out) < limit and self._pending:
+            out.append(self.ask())
+        return out
+
     def tell(self, action: np.ndarray, reward: float) -> None:
         if not self._asked:
             return  # the initial throw

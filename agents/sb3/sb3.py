@@ -98,9 +98,14 @@ class SB3Agent:
         space = check_box(env)
         torch.manual_seed(seed)
         history = History()
-        # The recorder sits inside the rescaling: it records actions in the env's coordinates.
-        ones = np.ones(space.shape, dtype=np.float32)
-        train_env = gym.wrappers.RescaleAction(_Recorder(env, history, progress), -ones, ones)
+        if isinstance(env, gym.vector.VectorEnv):  # n_envs > 1: one batch of throws per SB3 step
+            from agents.sb3.vec import GymnasiumVecEnv
+
+            train_env = GymnasiumVecEnv(env, history, progress)
+        else:
+            # The recorder sits inside the rescaling: it records actions in the env's coordinates.
+            ones = np.ones(space.shape, dtype=np.float32)
+            train_env = gym.wrappers.RescaleAction(_Recorder(env, history, progress), -ones, ones)
         cls = {"ppo": sb3.PPO, "sac": sb3.SAC, "td3": sb3.TD3, "a2c": sb3.A2C}[self.algorithm]
         settings = self._settings(budget)
         if self.algorithm == "td3":
@@ -116,7 +121,9 @@ class SB3Agent:
             del getattr(history, name)[training:]
         return history
 
-    def _evaluate(self, model, env: gym.Env, target: Any, seed: int) -> dict[str, Any]:
+    def _evaluate(self, model, env, target: Any, seed: int) -> dict[str, Any]:
+        if not isinstance(env, gym.Env):  # the vector adapter: evaluate on one sub-env's worth
+            return self._evaluate_vector(model, env, target, seed)
         low, high = env.observation_space.low.astype(float), env.observation_space.high.astype(float)
         axes = [np.linspace(lo, hi, self.config.eval_grid) for lo, hi in zip(low, high, strict=True)]
         grid = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, len(low))
@@ -141,4 +148,37 @@ class SB3Agent:
                 info["error"] if info.get("valid", True) and np.isfinite(info["error"]) else None
             )
             out["target_hit"] = bool(info.get("hit", False))
+        return out
+
+    def _evaluate_vector(self, model, venv, target: Any, seed: int) -> dict[str, Any]:
+        """:meth:`_evaluate` through the vector env: the grid targets ``num_envs`` at a time
+        (``reset(options={"targets": ...})``, as the batched throwing envs accept)."""
+        space = venv.observation_space
+        low, high = space.low.astype(float), space.high.astype(float)
+        axes = [np.linspace(lo, hi, self.config.eval_grid) for lo, hi in zip(low, high, strict=True)]
+        grid = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, len(low))
+        wanted = list(grid) + ([] if target is None else [np.asarray(target, dtype=float)])
+        k, errors, hits = venv.num_envs, [], []
+        inner = venv.venv
+        for lo in range(0, len(wanted), k):
+            chunk = wanted[lo : lo + k]
+            targets = np.stack(chunk + [chunk[-1]] * (k - len(chunk)))
+            obs, _ = inner.reset(seed=seed, options={"targets": targets})
+            actions = venv.env_action(model.predict(obs, deterministic=True)[0])
+            final = inner.step(actions.astype(np.float32))[4]["final_info"]
+            for i in range(len(chunk)):
+                errors.append(float(final["error"][i]) if final["valid"][i] else float("inf"))
+                hits.append(bool(final["hit"][i]))
+        n = len(grid)
+        grid_errors = np.array(errors[:n])
+        out: dict[str, Any] = {
+            "grid_targets": grid.tolist(),
+            "grid_errors_m": [e if np.isfinite(e) else None for e in grid_errors.tolist()],
+            "grid_hit_rate": float(np.mean(hits[:n])),
+            "grid_median_error_m": float(np.median(grid_errors)),
+        }
+        if target is not None:
+            out["target"] = list(np.asarray(target, dtype=float))
+            out["target_error_m"] = errors[n] if np.isfinite(errors[n]) else None
+            out["target_hit"] = hits[n]
         return out
