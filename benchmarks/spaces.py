@@ -11,23 +11,37 @@ GAP_ENV = "throwing/TalosThrowRealityGap-v0"
 
 
 def make_space(
-    space: str, env_id: str = "throwing/TalosThrow-v0", codec: str | None = None, **env_kwargs
-) -> gym.Env:
+    space: str,
+    env_id: str = "throwing/TalosThrow-v0",
+    codec: str | None = None,
+    num_envs: int | None = None,
+    **env_kwargs,
+) -> gym.Env | gym.vector.VectorEnv:
     """The env in an action space: ``cdmp`` (76 parameters), ``latent`` (AE, L = 4), ``pca``
     (PCA, L = 4) or ``residual`` (on the GPR throw, CDMP coordinates). On the reality-gap env
-    the latent space is ``AE_g`` and the residual uses the GPR of the "real" throws."""
+    the latent space is ``AE_g`` and the residual uses the GPR of the "real" throws. With
+    ``num_envs``: the batched vector env of that space (``vector_entry_point``)."""
     import latent_wrappers  # noqa: F401  (registers the ids)
-    from latent_wrappers.envs import make_latent_env, make_residual_env
+    from latent_wrappers import envs
 
     gap = env_id == GAP_ENV
+    vec = num_envs is not None
     if space == "cdmp":
+        if vec:
+            return gym.make_vec(
+                env_id, num_envs=num_envs, vectorization_mode="vector_entry_point", **env_kwargs
+            )
         return gym.make(env_id, **env_kwargs)
-    if space == "latent":
-        return make_latent_env(codec or ("AE_g" if gap else "AE_s"), base=env_id, **env_kwargs)
-    if space == "pca":
-        return make_latent_env(codec or "PCA_s", base=env_id, **env_kwargs)
+    if space in ("latent", "pca"):
+        name = codec or ("PCA_s" if space == "pca" else "AE_g" if gap else "AE_s")
+        if vec:
+            return envs.make_latent_vector_env(num_envs, name, base=env_id, **env_kwargs)
+        return envs.make_latent_env(name, base=env_id, **env_kwargs)
     if space == "residual":
-        return make_residual_env("gpr_real" if gap else "gpr_ae", codec=codec, base=env_id, **env_kwargs)
+        gpr = "gpr_real" if gap else "gpr_ae"
+        if vec:
+            return envs.make_residual_vector_env(num_envs, gpr, codec=codec, base=env_id, **env_kwargs)
+        return envs.make_residual_env(gpr, codec=codec, base=env_id, **env_kwargs)
     raise ValueError(f"unknown action space {space!r}; choose one of {SPACES}")
 
 
@@ -38,24 +52,32 @@ def initial_action(
     for ``target`` (``init="gpr"``) or the fixed default throw (``init="default"``), encoded
     for latent spaces; zero for the residual space (which is the GPR throw)."""
     from latent_wrappers.databases import load_gpr
-    from latent_wrappers.wrappers import LatentActionWrapper, ResidualActionWrapper
+    from latent_wrappers.wrappers import (
+        LatentActionWrapper,
+        LatentVectorWrapper,
+        ResidualActionWrapper,
+        ResidualVectorWrapper,
+    )
     from throwing_env.env import default_throw
 
     if init not in ("gpr", "default"):
         raise ValueError(f"init must be 'gpr' or 'default', got {init!r}")
+    latent = LatentActionWrapper | LatentVectorWrapper
+    residual = ResidualActionWrapper | ResidualVectorWrapper
     wrapper = env
-    while isinstance(wrapper, gym.Wrapper) and not isinstance(
-        wrapper, LatentActionWrapper | ResidualActionWrapper
+    while isinstance(wrapper, gym.Wrapper | gym.vector.VectorWrapper) and not isinstance(
+        wrapper, latent | residual
     ):
         wrapper = wrapper.env
-    if isinstance(wrapper, ResidualActionWrapper):
-        return np.zeros(env.action_space.shape)
+    if isinstance(wrapper, residual):
+        space = env.single_action_space if isinstance(env, gym.vector.VectorEnv) else env.action_space
+        return np.zeros(space.shape)
     if init == "gpr":
         theta = load_gpr("gpr_real" if env_id == GAP_ENV else "gpr_ae").predict(
             np.asarray(target, dtype=float)
         )
     else:
         theta = np.array(default_throw(), dtype=float)
-    if isinstance(wrapper, LatentActionWrapper):
+    if isinstance(wrapper, latent):
         return wrapper.codec.encode(theta)
     return theta

@@ -10,6 +10,8 @@ from typing import Any
 
 import numpy as np
 
+CMAES_BATCH = 8
+
 
 def episodic_run(cell: dict[str, Any]) -> dict[str, Any]:
     """One per-target search: ``agent``, ``space``, ``env``, ``target``, ``seed``, ``budget``,
@@ -17,7 +19,10 @@ def episodic_run(cell: dict[str, Any]) -> dict[str, Any]:
     import agents
     from benchmarks.spaces import initial_action, make_space
 
-    env = make_space(cell["space"], cell["env"], codec=cell.get("codec"))
+    # CMA-ES throws its generations through the batched vector env (same results as one by
+    # one, tested; CMAES_BATCH throws per step).
+    num_envs = CMAES_BATCH if cell["agent"] == "cmaes" else None
+    env = make_space(cell["space"], cell["env"], codec=cell.get("codec"), num_envs=num_envs)
     target = tuple(cell["target"])
     init_env = cell.get("init_env", cell["env"])
     initial = initial_action(env, target, cell["init"], init_env)
