@@ -30,8 +30,11 @@ IK_POSITION_TOL, IK_ORIENTATION_TOL = 1e-3, 1e-2
 RELEASE_DISTANCE = 0.06
 #: Longest simulated flight after the swing (s).
 MAX_FLIGHT_TIME = 3.0
-#: Physics steps per ``mujoco.rollout`` call; segments start at fixed multiples of it.
-SEGMENT = 128
+#: Physics steps of the first ``mujoco.rollout`` call (no swing is shorter: tau >= 0.55 s
+#: plus the settling time), then of each further call; the boundaries are the same fixed
+#: step counts for every throw. Each call costs ~5 steps' worth of overhead, and a ball
+#: that lands mid-segment wastes the rest of it: ~96 balances the two.
+FIRST_SEGMENT, SEGMENT = 384, 96
 HIT_RADIUS = 0.09  # a hit is a landing error <= 0.09 m (paper, section 4.2)
 
 # URDF velocity limits of the arm joints (rad/s); MuJoCo's URDF import drops them.
@@ -325,8 +328,8 @@ class ThrowSimulator:
     ) -> list[tuple[np.ndarray, tuple | None]]:
         """Roll out every throw's swing and then its held end pose until its ball comes down.
 
-        All throws advance together in segments of ``SEGMENT`` steps at fixed step counts
-        (0, SEGMENT, 2 SEGMENT, ...), one ``mujoco.rollout`` call per segment for all throws
+        All throws advance together in segments at fixed step counts (``FIRST_SEGMENT``, then
+        every ``SEGMENT``), one ``mujoco.rollout`` call per segment for all throws
         still in the air; a swing shorter than the segment is padded with its held final
         control. Fixed boundaries keep a throw's states independent of the batch (a rollout
         restarts its solver's warm start at each call). Rows are the state after each step
@@ -339,9 +342,10 @@ class ThrowSimulator:
         active = list(range(n))
         start = 0
         while active:
-            seg = np.empty((len(active), SEGMENT, self.model.nu))
+            length = FIRST_SEGMENT if start == 0 else SEGMENT
+            seg = np.empty((len(active), length, self.model.nu))
             for row, i in enumerate(active):
-                c = ctrls[i][start : start + SEGMENT]
+                c = ctrls[i][start : start + length]
                 seg[row, : len(c)] = c
                 seg[row, len(c) :] = ctrls[i][-1]
             rows = self._run(state[active], seg)
@@ -356,11 +360,11 @@ class ThrowSimulator:
                         landing[i] = (found[0] + shift, found[1])
                 chunks[i].append(new)
                 state[i] = new[-1, :-3]
-                end = start + SEGMENT
+                end = start + length
                 if end < len(ctrls[i]) or (landing[i] is None and end < limit[i]):  # whole swing, then flight
                     still.append(i)
             active = still
-            start += SEGMENT
+            start += length
         return [(np.concatenate(c), land) for c, land in zip(chunks, landing, strict=True)]
 
     def _run(self, state: np.ndarray, ctrl: np.ndarray) -> np.ndarray:
