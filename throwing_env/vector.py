@@ -63,7 +63,7 @@ class TalosThrowVectorEnv(gym.vector.VectorEnv):
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
         self.simulator = simulator(self.physics)
         workers = max(1, min(workers or os.cpu_count() or 1, self.num_envs))
-        self.simulator.set_threads(workers if workers > 1 else 0)
+        self._nthread = workers if workers > 1 else 0
         self._rngs: list[np.random.Generator | None] = [None] * self.num_envs
         self._targets = np.tile([1.5, 0.5], (self.num_envs, 1))
 
@@ -113,6 +113,7 @@ class TalosThrowVectorEnv(gym.vector.VectorEnv):
         if not np.all(np.isfinite(actions)):
             raise ValueError("actions contain NaN or inf values")
         thetas, clipped = self._check_actions(actions)
+        self.simulator.set_threads(self._nthread)  # the simulator is shared per thread and physics
         results = self.simulator.execute_many(
             thetas, self._targets, [self._rng(i) for i in range(self.num_envs)]
         )
