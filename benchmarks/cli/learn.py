@@ -35,6 +35,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         default=None,
         help="throws (episodic: per target, default 60; SB3: training throws, default 2000)",
     )
+    parser.add_argument(
+        "--n-envs",
+        type=int,
+        default=1,
+        help="throws per step through the batched vector env (CMA-ES generations, SB3 n_envs; default 1)",
+    )
     parser.add_argument("--json", type=Path, metavar="PATH", help="write the result as JSON")
     parser.add_argument("--plot", type=Path, metavar="PATH", help="save the error curve and the final throw")
     parser.set_defaults(handler=_run)
@@ -53,9 +59,13 @@ def _run(args: argparse.Namespace) -> int:
     budget = args.budget if args.budget is not None else (60 if episodic else 2000)
     if budget < 1:
         raise ValueError(f"--budget must be a positive number of throws, got {budget}")
+    if args.n_envs < 1:
+        raise ValueError(f"--n-envs must be >= 1, got {args.n_envs}")
     env = make_space(args.space, args.env)
     target = tuple(args.target)
     env.reset(options={"target": target})  # validates the target before any learning
+    # The batched vector env for the run itself (PoWER asks one throw at a time: no gain).
+    run_env = make_space(args.space, args.env, num_envs=args.n_envs) if args.n_envs > 1 else env
     bar = tqdm(total=budget, desc=f"{args.agent} / {args.space}", unit="throw")
 
     def progress(history):
@@ -63,7 +73,7 @@ def _run(args: argparse.Namespace) -> int:
         bar.set_postfix(error=f"{history.errors[-1]:.3f}", best=f"{history.best_error:.3f}")
 
     initial = initial_action(env, target, args.init, args.env) if episodic else None
-    history = agent.run(env, budget, seed=args.seed, target=target, initial=initial, progress=progress)
+    history = agent.run(run_env, budget, seed=args.seed, target=target, initial=initial, progress=progress)
     bar.close()
     result = {
         "agent": args.agent,
