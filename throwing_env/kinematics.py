@@ -210,14 +210,17 @@ def solve_many(
     eye = ik.damping * np.eye(6)
     for it in range(max_iters + 1):
         qa = q[active]
-        p, r, jac = chain.forward(qa, jacobian=True)
+        # The first step needs every Jacobian; after it most poses have converged, so the
+        # Jacobian is computed only for those that step again (same arithmetic either way).
+        p, r, *jac = chain.forward(qa, jacobian=it == 0)
         err = np.concatenate([position[active] - p, log3(rotation[active] @ np.swapaxes(r, -1, -2))], axis=-1)
         pe[active] = np.linalg.norm(err[:, :3], axis=-1)
         oe[active] = np.linalg.norm(err[:, 3:], axis=-1)
         todo = (pe[active] >= tol) | (oe[active] >= tol)
         if it == max_iters or not todo.any():
             break
-        active, qa, err, jac = active[todo], qa[todo], err[todo], jac[todo]
+        active, qa, err = active[todo], qa[todo], err[todo]
+        jac = jac[0][todo] if jac else chain.forward(qa, jacobian=True)[2]
         pull = ik.null_gain * ik.pull_scale * (ik.mid - qa)
         jt = np.swapaxes(jac, -1, -2)
         x = np.linalg.solve(jac @ jt + eye, (err - (jac @ pull[..., None])[..., 0])[..., None])
