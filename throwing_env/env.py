@@ -88,7 +88,8 @@ class TalosThrowEnv(gym.Env):
     ## Description
     A MuJoCo model of the TALOS humanoid (example-robot-data's URDF and meshes) stands fixed
     and upright. Its seven left-arm joints are position-controlled and follow joint references
-    that pinocchio inverse kinematics computes from a planar Cartesian DMP of the hand: x, z
+    that inverse kinematics (on pinocchio's arm model, all knots at once) computes from a planar
+    Cartesian DMP of the hand: x, z
     and the rotation about y move in the sagittal plane of the left shoulder, the other three
     task coordinates stay fixed, start and goal pose are fixed. The hand holds a passive,
     elastic spoon (a stick with a cup on a sprung, damped hinge); a free ball rests in the
@@ -138,8 +139,16 @@ class TalosThrowEnv(gym.Env):
     :class:`~throwing_env.physics.PhysicsParams` overrides (or a ``PhysicsParams``) applied to
     the id's base physics; ``throwing/TalosThrowRealityGap-v0`` starts from ``REALITY_GAP``.
 
+    ## Vectorisation
+    ``gym.make_vec(id, num_envs=K, vectorization_mode="vector_entry_point")`` steps K throws
+    as one batch (``throwing_env.vector.TalosThrowVectorEnv``, ``AutoresetMode.SAME_STEP``,
+    the throw's info in ``infos["final_info"]``); sub-env ``i`` equals this env reset with
+    ``seed + i``.
+
     ## Version history
     - v0: initial release.
+    - (next) vectorised IK warm-started by a fitted predictor, knots every 10 samples,
+      batched execution, vector entry point.
     """
 
     metadata = {"render_modes": ["rgb_array", "human"], "render_fps": 30}
