@@ -90,8 +90,8 @@ class TalosThrowEnv(gym.Env):
     and upright. Its seven left-arm joints are position-controlled and follow joint references
     that inverse kinematics (on pinocchio's arm model, all knots at once) computes from a
     planar Cartesian DMP of the hand: x, z and the rotation about y move in the sagittal plane
-    of the left shoulder, the other three task coordinates stay fixed, start and goal pose are fixed. The hand holds a passive,
-    elastic spoon (a stick with a cup on a sprung, damped hinge); a free ball rests in the
+    of the left shoulder, the other three task coordinates stay fixed, start and goal pose are
+    fixed. The hand holds a passive, elastic spoon (a stick with a cup on a sprung, damped hinge); a free ball rests in the
     cup and leaves it by itself when the hand decelerates. After Lončarević et al. (2021).
 
     ## Action space
