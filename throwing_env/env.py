@@ -92,7 +92,8 @@ class TalosThrowEnv(gym.Env):
     planar Cartesian DMP of the hand: x, z and the rotation about y move in the sagittal plane
     of the left shoulder, the other three task coordinates stay fixed, start and goal pose are
     fixed. The hand holds a passive, elastic spoon (a stick with a cup on a sprung, damped
-    hinge); a free ball rests in the cup and leaves it by itself when the hand decelerates. After Lončarević et al. (2021).
+    hinge); a free ball rests in the cup and leaves it by itself when the hand decelerates.
+    After Lončarević et al. (2021).
 
     ## Action space
     ``Box(low, high, (76,), float32)``: ``theta = [w_x (25), w_z (25), w_rot_y (25), tau]`` in
