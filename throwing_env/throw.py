@@ -111,7 +111,7 @@ def _features(poses: np.ndarray) -> np.ndarray:
 def ik_predictor(layout: PlanarThrowLayout = DEFAULT_LAYOUT):
     """A cubic polynomial from planar hand pose to joint angles, the IK's warm start.
 
-    Fitted once per process (deterministically, ~0.1 s) on the knots of 40 random throws
+    Fitted once per process (deterministically; 1.7 s on the loaded sandbox) on the knots of 40 random throws
     around the layout's minimum-jerk swing (weights +- 40 / 30, durations 0.55 to 1.5 s),
     each solved from the start configuration. It predicts the knots' IK within a few mm, so
     one or two vectorised DLS steps per knot converge: the knots no longer wait on each other
@@ -132,8 +132,8 @@ def ik_predictor(layout: PlanarThrowLayout = DEFAULT_LAYOUT):
     poses = np.concatenate(poses)
     position, rotation = frame(poses)
     start = np.repeat(start_configuration(layout)[None], len(poses), axis=0)
-    q, pe, oe = solve_many(ik, chain, position, rotation, start, max_iters=40, tol=1e-6)
-    ok = (pe < 1e-5) & (oe < 1e-5)
+    q, pe, oe = solve_many(ik, chain, position, rotation, start, max_iters=15, tol=1e-4)
+    ok = (pe < 1e-4) & (oe < 1e-4)
     coef, *_ = np.linalg.lstsq(_features(poses[ok]), q[ok], rcond=None)
     return lambda p: _features(p) @ coef
 
