@@ -22,9 +22,8 @@ class GymnasiumVecEnv(VecEnv):
         space = venv.single_action_space
         self.low, self.high = space.low.astype(float), space.high.astype(float)
         ones = np.ones(space.shape, dtype=np.float32)
-        self.render_mode = None  # the batched envs do not render
+        self.venv, self.history, self.progress = venv, history, progress  # before: SB3 reads render_mode
         super().__init__(venv.num_envs, venv.single_observation_space, gym.spaces.Box(-ones, ones))
-        self.venv, self.history, self.progress = venv, history, progress
         self._actions: np.ndarray | None = None
 
     def env_action(self, actions: np.ndarray) -> np.ndarray:
