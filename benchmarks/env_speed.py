@@ -78,8 +78,8 @@ def run(args: argparse.Namespace) -> dict:
     workers = args.workers or os.cpu_count() or 1
     throw_batch(actions[:workers], targets[:workers], workers=workers)  # warm up
     t_single = t_batch = 0.0
-    for lo in range(0, args.n, 20):  # alternated, for the same reason
-        part = slice(lo, lo + 20)
+    for lo in range(0, args.n, 50):  # alternated, for the same reason, in batches of 50
+        part = slice(lo, lo + 50)
         start = time.perf_counter()
         throw_batch(actions[part], targets[part], workers=1)
         t_single += time.perf_counter() - start

@@ -21,7 +21,7 @@ from throwing_env.throw import ThrowSimulator
 
 #: Throws per ``execute_many`` call and worker: enough to keep the threads busy in every
 #: rollout segment, few enough to bound the memory of the recorded states.
-THROWS_PER_WORKER = 8
+THROWS_PER_WORKER = 16
 
 _local = threading.local()
 
@@ -70,23 +70,27 @@ def throw_batch(
     sim = simulator(physics)
     sim.set_threads(workers if workers > 1 else 0)
     base = seed if seed is not None else 0
-    out: list[dict] = []
+    out: list[dict | None] = [None] * len(clipped)
 
-    def collect(idx: range, results) -> None:
+    def collect(idx: np.ndarray, results) -> None:
         for i, result in zip(idx, results, strict=True):
             info = result.info()
             info["action_clipped"] = bool(was_clipped[i])
             info["target"] = targets[i].copy()
-            out.append(info)
+            out[i] = info
         if progress is not None:
             progress(len(idx))
 
+    # Groups of throws with similar durations: a group's rollouts run until its last ball is
+    # down, so mixing short and long throws would leave threads idle at the end of each group.
+    # (A throw's result does not depend on its group.)
     group = THROWS_PER_WORKER * workers
-    groups = [range(lo, min(lo + group, len(clipped))) for lo in range(0, len(clipped), group)]
+    order = np.argsort(clipped[:, DEFAULT_LAYOUT.tau], kind="stable")
+    groups = [order[lo : lo + group] for lo in range(0, len(order), group)]
 
-    def prepare(idx: range):
-        rngs = [np.random.default_rng([base, first_index + i]) for i in idx]
-        return sim.prepare(clipped[idx.start : idx.stop], targets[idx.start : idx.stop], rngs)
+    def prepare(idx: np.ndarray):
+        rngs = [np.random.default_rng([base, first_index + int(i)]) for i in idx]
+        return sim.prepare(clipped[idx], targets[idx], rngs)
 
     if workers == 1:
         for idx in groups:
