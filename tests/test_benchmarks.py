@@ -173,6 +173,8 @@ def test_bench_gap_writes_one_entry_per_component(tmp_path):
         assert entry["landing_shift_median_m"] > 0.001, name
         assert 0.0 <= entry["hit_rate"] <= 1.0
     assert 0.0 <= results["combined"]["gpr_real_hit_rate"] <= 1.0
+
+
 def _tutorial_agent_code() -> str:
     import re
     from pathlib import Path

@@ -82,6 +82,8 @@ def test_data_report_json_on_the_shipped_files(tmp_path):
     pca = result["D_AE_pca"]
     assert 1 <= pca["directions_95"] <= pca["directions_99"] <= 76
     assert (tmp_path / "pca.png").stat().st_size > 1000
+
+
 def test_learn_ppo_in_the_step_based_joint_space(tmp_path, capsys):
     out = tmp_path / "joint.json"
     assert (

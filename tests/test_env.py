@@ -156,7 +156,7 @@ def test_invalid_throw_gets_penalty_and_next_reset_works(default_throw):
     env.reset(seed=0)
     low, high = action_bounds()
     wild = np.array(default_throw, copy=True)
-    wild[50:75] = np.where(np.arange(25) % 2, high[50:75], low[50:75])  # jagged wrist rotation
+    wild[:75] = np.where(np.arange(75) % 2, high[:75], low[:75])  # jagged in every weight
     wild[75] = 0.6
     _, reward, terminated, _, info = env.step(wild)
     assert terminated and not info["valid"]
@@ -316,6 +316,8 @@ def test_reality_gap_noise_is_seeded(default_throw):
         out.append(env.step(_throw(default_throw, SLOW_TAU))[4]["landing"])
     np.testing.assert_array_equal(out[0], out[1])
     assert not np.array_equal(out[0], out[2])
+
+
 def test_action_bounds_follow_the_attractor_rule(default_throw):
     from throwing_env.cdmp import CDMPConfig
     from throwing_env.env import ATTRACTOR_REACH, TAU_RANGE

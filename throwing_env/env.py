@@ -87,21 +87,36 @@ def action_bounds() -> tuple[np.ndarray, np.ndarray]:
     return low.astype(np.float32), high.astype(np.float32)
 
 
+def check_target(target, area: TargetArea = TARGET_AREA) -> np.ndarray:
+    """``target`` as a float array ``(2,)``; ``ValueError`` if not finite or outside ``area``."""
+    target = np.asarray(target, dtype=float)
+    if target.shape != (2,) or not np.all(np.isfinite(target)):
+        raise ValueError(f"target must be two finite numbers (distance, height), got {target}")
+    if np.any(target < area.low - 1e-6) or np.any(target > area.high + 1e-6):
+        raise ValueError(
+            f"target {target.tolist()} is outside the target area: distance "
+            f"{area.distance} m, height {area.height} m"
+        )
+    # Within the 1e-6 tolerance: clamp, so the observation lies in observation_space.
+    return np.clip(target, area.low, area.high)
+
+
 class TalosThrowEnv(gym.Env):
     """TALOS throws a ball at a basket with a Cartesian DMP; one step is one whole throw.
 
     ## Description
     A MuJoCo model of the TALOS humanoid (example-robot-data's URDF and meshes) stands fixed
-    and upright. Its seven left-arm joints are position-controlled and follow joint references
-    (servo gains per joint: ``kp = I w^2``, ``kv = 2 zeta I w`` from each joint's effective
-    inertia ``I`` at the start pose, rotor armature from the SRDF included; ``w`` =
-    ``servo_bandwidth``; gravity compensation runs through the actuators, so the total joint
-    torque is clamped to the URDF effort limit) that pinocchio inverse kinematics computes
-    from a planar Cartesian DMP of the hand: x, z
-    and the rotation about y move in the sagittal plane of the left shoulder, the other three
-    task coordinates stay fixed, start and goal pose are fixed. The hand holds a passive,
-    elastic spoon (a stick with a cup on a sprung, damped hinge); a free ball rests in the
-    cup and leaves it by itself when the hand decelerates. After Lončarević et al. (2021).
+    and upright. Its seven left-arm joints are position-controlled (servo gains per joint:
+    ``kp = I w^2``, ``kv = 2 zeta I w`` from each joint's effective inertia ``I`` at the start
+    pose, rotor armature from the SRDF included; ``w`` = ``servo_bandwidth``; gravity
+    compensation runs through the actuators, so the total joint torque is clamped to the URDF
+    effort limit) and follow joint references that inverse kinematics (on pinocchio's arm
+    model, all knots at once, weighted towards the strong joints) computes from a planar
+    Cartesian DMP of the hand: x, z and the rotation about y move in the sagittal plane of the
+    left shoulder, the other three task coordinates stay fixed, start and goal pose are fixed.
+    The hand holds a passive, elastic spoon (a stick with a cup on a sprung, damped hinge); a
+    free ball rests in the cup and leaves it by itself when the hand decelerates. After
+    Lončarević et al. (2021).
 
     ## Action space
     ``Box(low, high, (76,), float32)``: ``theta = [w_x (25), w_z (25), w_rot_y (25), tau]`` in
@@ -161,6 +176,12 @@ class TalosThrowEnv(gym.Env):
     ``render_mode``: ``"rgb_array"`` (the scene after the throw), ``"rgb_array_list"`` (every
     frame of the throw at ``metadata["render_fps"]``) or ``"human"`` (MuJoCo's viewer).
 
+    ## Vectorisation
+    ``gym.make_vec(id, num_envs=K, vectorization_mode="vector_entry_point")`` steps K throws
+    as one batch (``throwing_env.vector.TalosThrowVectorEnv``, ``AutoresetMode.SAME_STEP``,
+    the throw's info in ``infos["final_info"]``); sub-env ``i`` equals this env reset with
+    ``seed + i``.
+
     ## Version history
     - v0: initial release (a narrow box: the default throw's weights +- 40 / +- 30, tau in
       [0.55, 1.5] s).
@@ -170,6 +191,8 @@ class TalosThrowEnv(gym.Env):
       compensation in the actuators), SRDF rotor armature, per-joint servo gains, validity
       from the executed motion (``velocity_limit``, ``torque_limit``); a reality gap with
       in-loop latency, release variability, landing noise and a compliant stance.
+      Planning: vectorised IK over all knots warm-started by a fitted predictor, knots every
+      10 samples, batched execution, a vector entry point (``gym.make_vec``).
     """
 
     metadata = {"render_modes": ["rgb_array", "rgb_array_list", "human"], "render_fps": 30}
@@ -220,16 +243,7 @@ class TalosThrowEnv(gym.Env):
         super().reset(seed=seed)
         options = dict(options or {})
         if "target" in options:
-            target = np.asarray(options.pop("target"), dtype=float)
-            if target.shape != (2,) or not np.all(np.isfinite(target)):
-                raise ValueError(f"target must be two finite numbers (distance, height), got {target}")
-            if np.any(target < self.target_area.low - 1e-6) or np.any(target > self.target_area.high + 1e-6):
-                raise ValueError(
-                    f"target {target.tolist()} is outside the target area: distance "
-                    f"{self.target_area.distance} m, height {self.target_area.height} m"
-                )
-            # Within the 1e-6 tolerance: clamp, so the observation lies in observation_space.
-            target = np.clip(target, self.observation_space.low, self.observation_space.high)
+            target = check_target(options.pop("target"), self.target_area)
         else:
             target = self.np_random.uniform(self.target_area.low, self.target_area.high)
         self._record_next = bool(options.pop("record_trajectory", self.record_trajectory))

@@ -99,3 +99,130 @@ class ArmIK:
             float(np.linalg.norm(position - current.translation)),
             float(np.linalg.norm(pin.log3(rotation @ current.rotation.T))),
         )
+
+
+class ArmChain:
+    """The arm's kinematic chain in plain numpy, vectorised over any leading batch of
+    configurations: forward kinematics and the hand Jacobian of many ``q`` at once.
+
+    Built from pinocchio's reduced model (joint placements, axes, hand frame placement) and
+    tested against it to 1e-12. Pinocchio evaluates one configuration per Python call; the
+    planner needs a few hundred per throw, where the per-call overhead is the cost.
+    """
+
+    def __init__(self) -> None:
+        model, frame = arm_model()
+        axes = {"JointModelRX": 0, "JointModelRY": 1, "JointModelRZ": 2}
+        self.axis_index = []
+        for i in range(1, model.njoints):
+            kind = model.joints[i].shortname()
+            if kind not in axes or model.parents[i] != i - 1:
+                raise RuntimeError(f"unexpected arm joint {kind} (parent {model.parents[i]})")
+            self.axis_index.append(axes[kind])
+        rotations = [model.jointPlacements[i].rotation for i in range(1, model.njoints)]
+        self.translations = np.array([model.jointPlacements[i].translation for i in range(1, model.njoints)])
+        # Placement times the joint rotation R_a(q) = P + cos q (I - P) + sin q [a]x (Rodrigues,
+        # P = a a^T) is affine in (cos q, sin q): three constant matrices per joint, so the seven
+        # local transforms of a batch are three array operations.
+        fixed, cos, sin = (np.zeros((len(rotations), 4, 4)) for _ in range(3))
+        for j, (rot, a) in enumerate(zip(rotations, self.axis_index, strict=True)):
+            axis = np.eye(3)[a]
+            proj = np.outer(axis, axis)
+            skew = np.cross(np.eye(3), axis)  # [a]x: skew @ v = a x v
+            fixed[j, :3, :3], fixed[j, :3, 3], fixed[j, 3, 3] = rot @ proj, self.translations[j], 1.0
+            cos[j, :3, :3] = rot @ (np.eye(3) - proj)
+            sin[j, :3, :3] = rot @ skew
+        # (7, 3, 16): [1, cos q, sin q] @ this = the joint's flattened local 4 x 4 transform.
+        self._affine = np.stack([fixed, cos, sin], axis=1).reshape(len(rotations), 3, 16)
+        placement = model.frames[frame].placement
+        if model.frames[frame].parentJoint != model.njoints - 1:
+            raise RuntimeError("the hand frame is not on the last arm joint")
+        self.hand = np.eye(4)
+        self.hand[:3, :3], self.hand[:3, 3] = placement.rotation, placement.translation
+        self.lower = model.lowerPositionLimit.copy()
+        self.upper = model.upperPositionLimit.copy()
+        self._unit = np.eye(3)[self.axis_index][:, :, None]  # (7, 3, 1) joint axes, local frames
+
+    def forward(self, q: np.ndarray, jacobian: bool = False):
+        """Hand position ``(K, 3)`` and rotation ``(K, 3, 3)`` in ``base_link`` for ``q``
+        ``(K, 7)``; with ``jacobian=True`` also the ``(K, 6, 7)`` Jacobian (LOCAL_WORLD_ALIGNED:
+        linear rows first, then angular). Joint-major arrays: one ``(K, 4, 4)`` product per joint."""
+        q = np.asarray(q, dtype=float)
+        n, k = len(self.axis_index), len(q)
+        trig = np.empty((n, k, 3))
+        trig[..., 0] = 1.0
+        trig[..., 1] = np.cos(q).T
+        trig[..., 2] = np.sin(q).T
+        local = (trig @ self._affine).reshape(n, k, 4, 4)
+        frames = [local[0]]
+        for j in range(1, n):
+            frames.append(frames[-1] @ local[j])
+        hand = frames[-1] @ self.hand
+        hand_pos, hand_rot = hand[:, :3, 3], hand[:, :3, :3]
+        if not jacobian:
+            return hand_pos, hand_rot
+        stacked = np.stack(frames)  # (7, K, 4, 4)
+        axes = stacked[np.arange(n), :, :3, self.axis_index]  # (7, K, 3)
+        r = hand_pos - stacked[:, :, :3, 3]  # from each joint origin to the hand
+        out = np.empty((n, k, 6))
+        out[..., 0] = axes[..., 1] * r[..., 2] - axes[..., 2] * r[..., 1]  # axis x r
+        out[..., 1] = axes[..., 2] * r[..., 0] - axes[..., 0] * r[..., 2]
+        out[..., 2] = axes[..., 0] * r[..., 1] - axes[..., 1] * r[..., 0]
+        out[..., 3:] = axes
+        jac = out.transpose(1, 2, 0)
+        return hand_pos, hand_rot, jac
+
+
+def log3(rotation: np.ndarray) -> np.ndarray:
+    """Rotation vectors ``(..., 3)`` of rotation matrices ``(..., 3, 3)`` (pinocchio's log3,
+    vectorised; exact away from a half turn, where the planner's errors never are)."""
+    r = rotation
+    cos = np.clip(0.5 * (r[..., 0, 0] + r[..., 1, 1] + r[..., 2, 2] - 1.0), -1.0, 1.0)
+    angle = np.arccos(cos)
+    skew = np.stack(
+        [r[..., 2, 1] - r[..., 1, 2], r[..., 0, 2] - r[..., 2, 0], r[..., 1, 0] - r[..., 0, 1]], -1
+    )
+    sin = np.sin(angle)
+    small = sin < 1e-9
+    factor = np.where(small, 0.5 + angle**2 / 12.0, angle / (2.0 * np.where(small, 1.0, sin)))
+    return factor[..., None] * skew
+
+
+def solve_many(
+    ik: ArmIK,
+    chain: ArmChain,
+    position: np.ndarray,
+    rotation: np.ndarray,
+    q0: np.ndarray,
+    max_iters: int = 25,
+    tol: float = 1e-4,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """:meth:`ArmIK.solve` (``min_iters=0``) for ``K`` poses at once, vectorised over them.
+
+    Every pose iterates the same damped least-squares step with the same null-space pull
+    until it is within ``tol`` (then it stops and keeps its ``q``) or ``max_iters`` steps;
+    each row's arithmetic is independent of the others. Returns ``q`` ``(K, 7)`` and the
+    position and orientation errors ``(K,)`` at it."""
+    q = np.clip(np.asarray(q0, dtype=float), ik.lower, ik.upper)
+    n = len(q)
+    pe, oe = np.empty(n), np.empty(n)
+    active = np.arange(n)
+    eye = ik.damping * np.eye(6)
+    for it in range(max_iters + 1):
+        qa = q[active]
+        # The first step needs every Jacobian; after it most poses have converged, so the
+        # Jacobian is computed only for those that step again (same arithmetic either way).
+        p, r, *jac = chain.forward(qa, jacobian=it == 0)
+        err = np.concatenate([position[active] - p, log3(rotation[active] @ np.swapaxes(r, -1, -2))], axis=-1)
+        pe[active] = np.linalg.norm(err[:, :3], axis=-1)
+        oe[active] = np.linalg.norm(err[:, 3:], axis=-1)
+        todo = (pe[active] >= tol) | (oe[active] >= tol)
+        if it == max_iters or not todo.any():
+            break
+        active, qa, err = active[todo], qa[todo], err[todo]
+        jac = jac[0][todo] if jac else chain.forward(qa, jacobian=True)[2]
+        pull = ik.null_gain * ik.pull_scale * (ik.mid - qa)
+        jt = np.swapaxes(jac, -1, -2)
+        x = np.linalg.solve(jac @ jt + eye, (err - (jac @ pull[..., None])[..., 0])[..., None])
+        q[active] = np.clip(qa + pull + (jt @ x)[..., 0], ik.lower, ik.upper)
+    return q, pe, oe

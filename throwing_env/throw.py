@@ -12,35 +12,39 @@ from dataclasses import dataclass, field
 import mujoco
 import numpy as np
 from mujoco import rollout
-from scipy.interpolate import CubicSpline
 
 from throwing_env.cdmp import CDMP
-from throwing_env.kinematics import ArmIK
+from throwing_env.kinematics import ArmChain, ArmIK, solve_many
 from throwing_env.layout import DEFAULT_LAYOUT, PlanarThrowLayout
 from throwing_env.physics import NOMINAL, PhysicsParams
 from throwing_env.robot import ARM_JOINTS, CUP_INNER, compile_model
 
 #: The trajectory keeps running this long after tau while the primitive settles on its goal (s).
 SETTLE_TIME = 0.25
-#: Joint references come from IK at every this many control samples, cubic-spline interpolated.
-IK_STRIDE = 16
+#: Joint references come from IK at every this many control samples, cubic-spline interpolated
+#: (10: the hand stays within 0.4 mm / 0.02 deg of the CDMP between knots; 16 reached 2.2 mm).
+IK_STRIDE = 10
 #: A throw whose IK misses a knot by more than this is invalid (m, rad).
 IK_POSITION_TOL, IK_ORIENTATION_TOL = 1e-3, 1e-2
 #: The ball counts as released once it is this far from the cup's rest point and stays out (m).
 RELEASE_DISTANCE = 0.06
 #: Longest simulated flight after the swing (s).
 MAX_FLIGHT_TIME = 3.0
-FLIGHT_CHUNK = 150  # physics steps simulated at a time while waiting for the landing
+#: Physics steps of the first ``mujoco.rollout`` call (no swing is shorter: tau >= 0.55 s
+#: plus the settling time), then of each further call; the boundaries are the same fixed
+#: step counts for every throw. Each call costs ~5 steps' worth of overhead, and a ball
+#: that lands mid-segment wastes the rest of it: ~96 balances the two.
+FIRST_SEGMENT, SEGMENT = 384, 96
 HIT_RADIUS = 0.09  # a hit is a landing error <= 0.09 m (paper, section 4.2)
 
 #: The joint friction the servo's feed-forward compensates: the nominal (URDF) damping.
 MODELLED_JOINT_DAMPING = NOMINAL.joint_damping
-
-# URDF velocity limits of the arm joints (rad/s); MuJoCo's URDF import drops them.
-VELOCITY_LIMITS = np.array([2.7, 3.66, 4.58, 4.58, 1.95, 1.76, 1.76])
 #: A throw is invalid (``torque_limit``) once one joint's total torque has been at its URDF
 #: effort limit (the actuator clamp) for longer than this, in total over the throw (s).
 TORQUE_SATURATION_TOL = 0.02
+
+# URDF velocity limits of the arm joints (rad/s); MuJoCo's URDF import drops them.
+VELOCITY_LIMITS = np.array([2.7, 3.66, 4.58, 4.58, 1.95, 1.76, 1.76])
 
 
 @dataclass
@@ -104,6 +108,46 @@ def start_configuration(layout: PlanarThrowLayout = DEFAULT_LAYOUT) -> np.ndarra
     return q
 
 
+_POWERS = np.array([(a, b, c) for a in range(4) for b in range(4 - a) for c in range(4 - a - b)]).T
+
+
+def _features(poses: np.ndarray) -> np.ndarray:
+    """Monomials of degree <= 3 of the planar pose ``(x, z, rot_y - 2)``, ``(K, 20)``."""
+    x, z, r = (np.power.outer(v, np.arange(4)) for v in (poses[:, 0], poses[:, 1], poses[:, 2] - 2.0))
+    return x[:, _POWERS[0]] * z[:, _POWERS[1]] * r[:, _POWERS[2]]
+
+
+@functools.cache
+def ik_predictor(layout: PlanarThrowLayout = DEFAULT_LAYOUT):
+    """A cubic polynomial from planar hand pose to joint angles, the IK's warm start.
+
+    Fitted once per process (deterministically; 1.7 s on the loaded sandbox) on the knots of 40 random throws
+    around the layout's minimum-jerk swing (weights +- 40 / 30, durations 0.55 to 1.5 s),
+    each solved from the start configuration. It predicts the knots' IK within a few mm, so
+    one or two vectorised DLS steps per knot converge: the knots no longer wait on each other
+    as with a warm start from the previous knot."""
+    from throwing_env.layout import minimum_jerk_demo
+
+    dmp, ik, chain = CDMP(), ArmIK(), ArmChain()
+    centre = layout.fit(dmp, *minimum_jerk_demo(layout, duration=1.0))
+    half = np.full(layout.size, 40.0)
+    half[layout.w_rot_y] = 30.0
+    rng = np.random.default_rng(12345)
+    frame, poses = _knot_frame(layout), []
+    for _ in range(40):
+        theta = centre + rng.uniform(-half, half)
+        theta[layout.tau] = rng.uniform(0.55, 1.5)
+        path = layout.integrate_path(dmp, theta, 0.002, theta[layout.tau] + SETTLE_TIME)
+        poses.append(path[_knots(len(path))])
+    poses = np.concatenate(poses)
+    position, rotation = frame(poses)
+    start = np.repeat(start_configuration(layout)[None], len(poses), axis=0)
+    q, pe, oe = solve_many(ik, chain, position, rotation, start, max_iters=15, tol=1e-4)
+    ok = (pe < 1e-4) & (oe < 1e-4)
+    coef, *_ = np.linalg.lstsq(_features(poses[ok]), q[ok], rcond=None)
+    return lambda p: _features(p) @ coef
+
+
 def _pose_matrix(
     layout: PlanarThrowLayout, x: float, z: float, rot_y: float
 ) -> tuple[np.ndarray, np.ndarray]:
@@ -123,13 +167,24 @@ class ThrowSimulator:
         self.data = mujoco.MjData(self.model)
         self.dmp = CDMP()
         self.ik = ArmIK()
+        self.chain = ArmChain()
+        self._knot_frame = _knot_frame(layout)
+        self._predict = ik_predictor(layout)
         self.q_start = start_configuration(layout)
         self.dt = self.model.opt.timestep
         self.force_limit = self.model.jnt_actfrcrange[[self.model.joint(n).id for n in ARM_JOINTS], 1]
-        self._rollout = rollout.Rollout(nthread=0)
+        self.set_threads(0)
         self._nq, self._nv = self.model.nq, self.model.nv
         self._nsens = self.model.nsensordata  # rows of _run: state, then sensordata (cup first)
         self.initial_state = self._settled_state()
+
+    def set_threads(self, nthread: int) -> None:
+        """Run batched rollouts on ``nthread`` MuJoCo threads (0: the calling thread)."""
+        if getattr(self, "_nthread", None) == nthread:
+            return
+        self._nthread = nthread
+        self._rollout = rollout.Rollout(nthread=nthread)
+        self._datas = [mujoco.MjData(self.model) for _ in range(max(1, nthread))]
 
     # ----------------------------------------------------------------- set-up
     def _settled_state(self) -> np.ndarray:
@@ -167,7 +222,7 @@ class ThrowSimulator:
         """Position-servo commands with velocity feed-forward for the designed damping ``kv``
         plus the joint's viscous friction as the controller models it (the URDF's nominal
         ``joint_damping``): without it the servo fights 1 Nm s/rad of friction with tracking
-        error, which alone saturates the 3 Nm wrist. A gap's other damping is not compensated."""
+        error. A gap's other damping is not compensated."""
         ctrl = q_ref + ((self.gains.kv + MODELLED_JOINT_DAMPING) / self.gains.kp) * qd_ref
         return np.clip(ctrl, self.model.actuator_ctrlrange[:, 0], self.model.actuator_ctrlrange[:, 1])
 
@@ -175,45 +230,59 @@ class ThrowSimulator:
     def plan(self, theta: np.ndarray, rng: np.random.Generator | None = None):
         """Joint references for ``theta``: ``(times, q_ref, qd_ref, ik_error, cartesian_traj)``
         or raises ``_Invalid``."""
-        layout = self.layout
-        tau = float(theta[layout.tau])
-        if rng is not None and self.physics.execution_noise > 0:
-            tau *= 1.0 + self.physics.execution_noise * rng.standard_normal()
-            theta = theta.copy()
-            theta[layout.tau] = tau
-        traj = self.dmp.integrate(layout.to_full(theta), dt=self.dt, duration=tau + SETTLE_TIME)
-        path = layout.planar_path(traj)
-        n = len(traj.times)
-        knots = np.unique(np.round(np.linspace(0, n - 1, int(np.ceil((n - 1) / IK_STRIDE)) + 1)).astype(int))
-        q_knots = np.empty((len(knots), 7))
-        worst_p = worst_o = 0.0
-        for i, k in enumerate(knots):
-            position, rotation = _pose_matrix(layout, *path[k])
-            # Warm start: the start pose, then linear extrapolation of the last two knots.
-            guess = (
-                self.q_start if i == 0 else q_knots[i - 1] if i == 1 else 2 * q_knots[i - 1] - q_knots[i - 2]
-            )
-            q, pe, oe = self.ik.solve(
-                position,
-                rotation,
-                np.clip(guess, self.ik.lower, self.ik.upper),
-                max_iters=25,
-                min_iters=0,
-                tol=1e-4,
-            )
-            worst_p, worst_o = max(worst_p, pe), max(worst_o, oe)
-            if pe > IK_POSITION_TOL or oe > IK_ORIENTATION_TOL:
-                raise _Invalid(
-                    "ik_failure",
-                    f"pose at t = {traj.times[k]:.3f} s unreachable (IK error {pe:.3g} m, {oe:.3g} rad)",
+        plan = self.plan_many(np.asarray(theta, dtype=float)[None], [rng])[0]
+        if isinstance(plan, _Invalid):
+            raise plan
+        return plan
+
+    def plan_many(self, thetas: np.ndarray, rngs) -> list:
+        """:meth:`plan` for a batch: one plan tuple or ``_Invalid`` per throw.
+
+        The IK of every knot of every throw runs as one vectorised solve (each knot iterates
+        on its own until it converges), so a throw's plan does not depend on the batch."""
+        layout, dt = self.layout, self.dt
+        noisy = self.physics.execution_noise > 0
+        paths, knots, poses = [], [], []
+        for theta, rng in zip(thetas, rngs, strict=True):
+            tau = float(theta[layout.tau])
+            if rng is not None and noisy:
+                tau *= 1.0 + self.physics.execution_noise * rng.standard_normal()
+                theta = theta.copy()
+                theta[layout.tau] = tau
+            path = layout.integrate_path(self.dmp, theta, dt, tau + SETTLE_TIME)
+            k = _knots(len(path))
+            paths.append(path)
+            knots.append(k)
+            poses.append(path[k])
+        counts = [len(k) for k in knots]
+        poses = np.concatenate(poses)
+        position, rotation = self._knot_frame(poses)
+        q, pos_err, rot_err = solve_many(
+            self.ik, self.chain, position, rotation, self._predict(poses), max_iters=25, tol=1e-4
+        )
+        out = []
+        for i, (path, k) in enumerate(zip(paths, knots, strict=True)):
+            lo, hi = sum(counts[:i]), sum(counts[: i + 1])
+            pe, oe = pos_err[lo:hi], rot_err[lo:hi]
+            times = np.arange(len(path)) * dt
+            bad = np.flatnonzero((pe > IK_POSITION_TOL) | (oe > IK_ORIENTATION_TOL))
+            if len(bad):
+                j = bad[0]
+                out.append(
+                    _Invalid(
+                        "ik_failure",
+                        f"pose at t = {times[k[j]]:.3f} s unreachable "
+                        f"(IK error {pe[j]:.3g} m, {oe[j]:.3g} rad)",
+                    )
                 )
-            q_knots[i] = q
-        spline = CubicSpline(traj.times[knots], q_knots, axis=0, bc_type="clamped")
-        q_ref, qd_ref = spline(traj.times), spline(traj.times, 1)
-        if rng is not None and self.physics.execution_noise > 0:
-            bump = np.sin(np.pi * traj.times / traj.times[-1])[:, None]
-            q_ref = q_ref + 0.1 * self.physics.execution_noise * rng.standard_normal(7) * bump
-        return traj.times, q_ref, qd_ref, max(worst_p, worst_o), path
+                continue
+            q_ref, qd_ref = clamped_spline(len(path), dt, q[lo:hi])
+            rng = rngs[i]
+            if rng is not None and noisy:
+                bump = np.sin(np.pi * times / times[-1])[:, None]
+                q_ref = q_ref + 0.1 * self.physics.execution_noise * rng.standard_normal(7) * bump
+            out.append((times, q_ref, qd_ref, float(max(pe.max(), oe.max())), path))
+        return out
 
     # -------------------------------------------------------------- execution
     def execute(
@@ -224,59 +293,124 @@ class ThrowSimulator:
         record: bool = False,
     ) -> ThrowResult:
         """Throw ``theta`` (already validated and inside the bounds) at ``target``."""
-        target = np.asarray(target, dtype=float)
-        try:
-            times, q_ref, qd_ref, ik_error, path = self.plan(theta, rng)
-        except _Invalid as invalid:
-            return _invalid_result(invalid.reason, invalid.detail)
-        velocity_ratio = float(np.max(np.abs(qd_ref) / VELOCITY_LIMITS))
-        if velocity_ratio > 1.0:
-            joint = int(np.argmax(np.max(np.abs(qd_ref) / VELOCITY_LIMITS, axis=0)))
-            return _invalid_result(
-                "velocity_limit",
-                f"{ARM_JOINTS[joint]} needs {velocity_ratio:.2f} x its velocity limit",
-                velocity_ratio=velocity_ratio,
-                ik_error=ik_error,
-            )
-        ctrl = self.controls(q_ref, qd_ref)
-        start = self.start_state(rng)
+        return self.execute_many(
+            np.asarray(theta, dtype=float)[None], np.asarray(target)[None], [rng], record
+        )[0]
 
-        # The swing, then the held end pose in chunks until the ball comes down.
-        states = [self._run(start, ctrl)]
-        hold = np.repeat(ctrl[-1:], FLIGHT_CHUNK, axis=0)
-        landing = self._find_landing(states[0], target)
-        offset, max_chunks = 0, int(np.ceil(MAX_FLIGHT_TIME / (FLIGHT_CHUNK * self.dt)))
-        for _ in range(max_chunks):
-            if landing is not None:
-                break
-            offset += len(states[-1]) - 1  # the new chunk is searched together with the last state
-            states.append(self._run(states[-1][-1, : -self._nsens], hold))
-            found = self._find_landing(np.concatenate([states[-2][-1:], states[-1]]), target)
-            landing = None if found is None else (found[0] + offset, found[1])
-        states = np.concatenate(states)
+    def execute_many(self, thetas, targets, rngs=None, record: bool = False) -> list[ThrowResult]:
+        """Throws ``thetas`` ``(B, 76)`` at ``targets`` ``(B, 2)``, simulated together in
+        ``mujoco.rollout`` calls (on the simulator's rollout threads). A throw's result does
+        not depend on the others in the batch: :meth:`execute` is a batch of one."""
+        return self.finish(self.prepare(thetas, targets, rngs), record)
+
+    def prepare(self, thetas, targets, rngs=None) -> tuple:
+        """The planning half of :meth:`execute_many` (Python, holds the GIL): plans, limit
+        checks and controls. :meth:`finish` simulates them (mostly in MuJoCo, without the GIL),
+        so a batch pipeline can plan the next batch while this one rolls out."""
+        thetas = np.asarray(thetas, dtype=float)
+        targets = np.asarray(targets, dtype=float).reshape(len(thetas), 2)
+        rngs = [None] * len(thetas) if rngs is None else list(rngs)
+        results: list[ThrowResult | None] = [None] * len(thetas)
+        runs = []  # (index, ctrl, plan, velocity_ratio, start state, rng)
+        for i, plan in enumerate(self.plan_many(thetas, rngs)):
+            if isinstance(plan, _Invalid):
+                results[i] = _invalid_result(plan.reason, plan.detail)
+                continue
+            times, q_ref, qd_ref, ik_error, path = plan
+            velocity_ratio = float(np.max(np.abs(qd_ref) / VELOCITY_LIMITS))
+            if velocity_ratio > 1.0:
+                joint = int(np.argmax(np.max(np.abs(qd_ref) / VELOCITY_LIMITS, axis=0)))
+                results[i] = _invalid_result(
+                    "velocity_limit",
+                    f"{ARM_JOINTS[joint]} needs {velocity_ratio:.2f} x its velocity limit",
+                    velocity_ratio=velocity_ratio,
+                    ik_error=ik_error,
+                )
+                continue
+            ctrl = self.controls(q_ref, qd_ref)
+            runs.append((i, ctrl, plan, velocity_ratio, self.start_state(rngs[i]), rngs[i]))
+        return results, runs, targets
+
+    def finish(self, prepared: tuple, record: bool = False) -> list[ThrowResult]:
+        """Simulate and evaluate what :meth:`prepare` planned."""
+        results, runs, targets = prepared
+        simulated = self._simulate([r[1] for r in runs], targets[[r[0] for r in runs]], [r[4] for r in runs])
+        for (i, _, plan, velocity_ratio, _, rng), (states, landing) in zip(runs, simulated, strict=True):
+            times, q_ref, _, ik_error, path = plan
+            results[i] = self._evaluate(
+                states, q_ref, times, targets[i], landing, velocity_ratio, ik_error, path, record, rng
+            )
+        return results
+
+    def _evaluate(self, states, q_ref, times, target, landing, velocity_ratio, ik_error, path, record, rng):
+        """The one evaluation of rolled-out states, for single and batched throws alike."""
         if not np.all(np.isfinite(states)) or np.abs(states[:, 1 + self._nq : -self._nsens]).max() > 1e3:
             return _invalid_result(
                 "unstable", "the simulation diverged", velocity_ratio=velocity_ratio, ik_error=ik_error
             )
         return self._result(states, q_ref, times, target, landing, ik_error, path, record, rng)
 
+    def _simulate(
+        self, ctrls: list[np.ndarray], targets: np.ndarray, starts: list[np.ndarray]
+    ) -> list[tuple[np.ndarray, tuple | None]]:
+        """Roll out every throw's swing and then its held end pose until its ball comes down.
+
+        All throws advance together in segments at fixed step counts (``FIRST_SEGMENT``, then
+        every ``SEGMENT``), one ``mujoco.rollout`` call per segment for all throws
+        still in the air; a swing shorter than the segment is padded with its held final
+        control. Fixed boundaries keep a throw's states independent of the batch (a rollout
+        restarts its solver's warm start at each call). Rows are the state after each step
+        followed by the sensordata (cup position, then the arm joints' total torques)."""
+        n = len(ctrls)
+        chunks: list[list[np.ndarray]] = [[] for _ in range(n)]
+        landing: list[tuple | None] = [None] * n
+        limit = [len(c) + int(np.ceil(MAX_FLIGHT_TIME / self.dt)) for c in ctrls]
+        state = np.array(starts).reshape(n, -1)
+        active = list(range(n))
+        start = 0
+        while active:
+            length = FIRST_SEGMENT if start == 0 else SEGMENT
+            seg = np.empty((len(active), length, self.model.nu))
+            for row, i in enumerate(active):
+                c = ctrls[i][start : start + length]
+                seg[row, : len(c)] = c
+                seg[row, len(c) :] = ctrls[i][-1]
+            rows = self._run(state[active], seg)
+            still = []
+            for row, i in enumerate(active):
+                new = rows[row]
+                if landing[i] is None:
+                    prev = chunks[i][-1][-1:] if chunks[i] else new[:0]
+                    found = self._find_landing(np.concatenate([prev, new]), targets[i])
+                    if found is not None:
+                        shift = start - len(prev)
+                        landing[i] = (found[0] + shift, found[1])
+                chunks[i].append(new)
+                state[i] = new[-1, : -self._nsens]
+                end = start + length
+                if end < len(ctrls[i]) or (landing[i] is None and end < limit[i]):  # whole swing, then flight
+                    still.append(i)
+            active = still
+            start += length
+        return [(np.concatenate(c), land) for c, land in zip(chunks, landing, strict=True)]
+
     def _run(self, state: np.ndarray, ctrl: np.ndarray) -> np.ndarray:
-        """Roll out ``ctrl`` from ``state``; rows are the state after each step followed by the
-        sensordata (cup position, then the arm joints' total actuator torques)."""
-        n = len(ctrl)
-        out = np.empty((1, n, len(state)))
-        cup = np.empty((1, n, self._nsens))
+        """Roll out ``ctrl`` ``(B, T, nu)`` from ``state`` ``(B, nstate)``: ``(B, T, nstate +
+        nsensordata)``, the sensors being the cup position, then the arm joints' total torques."""
+        b, n = ctrl.shape[:2]
+        out = np.empty((b, n, state.shape[-1]))
+        cup = np.empty((b, n, self._nsens))
         self._rollout.rollout(
-            [self.model],
-            [self.data],
-            state[None],
-            ctrl[None],
+            [self.model] * b,
+            self._datas,
+            state,
+            ctrl,
             nstep=n,
             skip_checks=True,
             state=out,
             sensordata=cup,
         )
-        return np.concatenate([out[0], cup[0]], axis=1)
+        return np.concatenate([out, cup], axis=2)
 
     def _ball(self, states: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         i = 1 + self.ids.ball_qpos
@@ -390,6 +524,74 @@ class ThrowSimulator:
             n_physics_steps=len(states),
             trajectory=trajectory,
         )
+
+
+def _knots(n: int) -> np.ndarray:
+    """Indices of the IK knots among ``n`` control samples (about every ``IK_STRIDE``-th)."""
+    return np.unique(np.round(np.linspace(0, n - 1, int(np.ceil((n - 1) / IK_STRIDE)) + 1)).astype(int))
+
+
+@functools.lru_cache(maxsize=256)
+def _spline_basis(n: int, dt: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The clamped cubic spline through the knots of ``n`` samples, as small linear maps:
+    knot slopes from knot values ``(K, K)``, each sample's interval ``(n,)``, and its Hermite
+    weights of the interval's end values and slopes for value and derivative ``(n, 4)``. The
+    same spline as ``scipy.interpolate.CubicSpline(..., bc_type="clamped")`` (tested),
+    without its per-call overhead; a few kB per ``n``."""
+    k = _knots(n)
+    t = k * dt
+    h = np.diff(t)
+    m = len(k)
+    # Knot slopes s: continuous second derivative at the inner knots, s = 0 at both ends.
+    a, rhs = np.zeros((m, m)), np.zeros((m, m))
+    a[0, 0] = a[-1, -1] = 1.0
+    j = np.arange(1, m - 1)
+    hl, hr = h[j - 1], h[j]
+    a[j, j - 1], a[j, j], a[j, j + 1] = 1 / hl, 2 / hl + 2 / hr, 1 / hr
+    rhs[j, j - 1], rhs[j, j], rhs[j, j + 1] = -3 / hl**2, 3 / hl**2 - 3 / hr**2, 3 / hr**2
+    slopes = np.linalg.solve(a, rhs)
+    times = np.arange(n) * dt
+    seg = np.clip(np.searchsorted(t, times, side="right") - 1, 0, m - 2)
+    hs = h[seg]
+    u = (times - t[seg]) / hs
+    u2, u3 = u * u, u * u * u
+    value = np.stack([2 * u3 - 3 * u2 + 1, (u3 - 2 * u2 + u) * hs, -2 * u3 + 3 * u2, (u3 - u2) * hs], 1)
+    deriv = np.stack([(6 * u2 - 6 * u) / hs, 3 * u2 - 4 * u + 1, (6 * u - 6 * u2) / hs, 3 * u2 - 2 * u], 1)
+    return slopes, seg, value, deriv
+
+
+def clamped_spline(n: int, dt: float, q_knots: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Values and derivatives ``(n, D)`` at ``n`` samples of the clamped cubic spline through
+    ``q_knots`` ``(K, D)`` at the knots of :func:`_knots`."""
+    slopes, seg, value, deriv = _spline_basis(n, dt)
+    ends = np.concatenate([q_knots, slopes @ q_knots], axis=1)  # (K, 2D): values, slopes
+    left, right = ends[seg], ends[seg + 1]
+    d = q_knots.shape[1]
+    out = []
+    for w in (value, deriv):
+        out.append(
+            w[:, :1] * left[:, :d]
+            + w[:, 1:2] * left[:, d:]
+            + w[:, 2:3] * right[:, :d]
+            + w[:, 3:] * right[:, d:]
+        )
+    return out[0], out[1]
+
+
+def _knot_frame(layout: PlanarThrowLayout):
+    """Maps planar poses ``(K, 3)`` to hand positions ``(K, 3)`` and rotations ``(K, 3, 3)``."""
+    base = np.empty(9)
+    mujoco.mju_quat2Mat(base, np.asarray(layout.base_quaternion, dtype=float))
+    base = base.reshape(3, 3)
+
+    def frame(poses: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        c, s = np.cos(poses[:, 2]), np.sin(poses[:, 2])
+        rot = np.zeros((len(poses), 3, 3))
+        rot[:, 0, 0], rot[:, 0, 2], rot[:, 1, 1], rot[:, 2, 0], rot[:, 2, 2] = c, s, 1.0, -s, c
+        position = np.stack([poses[:, 0], np.full(len(poses), layout.plane_y), poses[:, 1]], axis=-1)
+        return position, rot @ base
+
+    return frame
 
 
 class _Invalid(Exception):

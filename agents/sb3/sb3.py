@@ -148,11 +148,17 @@ class SB3Agent:
         space = check_box(env)
         torch.manual_seed(seed)
         history = History()
-        # The recorder sits inside the rescaling: it records actions in the env's coordinates.
-        ones = np.ones(space.shape, dtype=np.float32)
         step_based = self.config.step_based
-        recorder = _Recorder(env, history, budget, progress, step_based)
-        train_env = gym.wrappers.RescaleAction(recorder, -ones, ones)
+        recorder = None
+        if isinstance(env, gym.vector.VectorEnv):  # n_envs > 1: one batch of throws per SB3 step
+            from agents.sb3.vec import GymnasiumVecEnv
+
+            train_env = GymnasiumVecEnv(env, history, progress)
+        else:
+            # The recorder sits inside the rescaling: it records actions in the env's coordinates.
+            ones = np.ones(space.shape, dtype=np.float32)
+            recorder = _Recorder(env, history, budget, progress, step_based)
+            train_env = gym.wrappers.RescaleAction(recorder, -ones, ones)
         cls = {"ppo": sb3.PPO, "sac": sb3.SAC, "td3": sb3.TD3, "a2c": sb3.A2C}[self.algorithm]
         settings = self._settings(budget)
         if self.algorithm == "td3":
@@ -164,7 +170,8 @@ class SB3Agent:
         steps = budget * 100_000 if step_based else budget
         model.learn(total_timesteps=steps, callback=_stop_at(history, budget))
         training = len(history)
-        recorder.progress = None  # the evaluation throws are not training throws
+        if recorder is not None:
+            recorder.progress = None  # the evaluation throws are not training throws
         history.extra["evaluation"] = self._evaluate(model, train_env, target, seed)
         history.extra["variance_clip_fraction"] = None  # SB3's exploration noise has no clip here
         # The evaluation throws were recorded too; keep the history to the training throws.
@@ -180,7 +187,9 @@ class SB3Agent:
             if terminated or truncated or not self.config.step_based:
                 return info
 
-    def _evaluate(self, model, env: gym.Env, target: Any, seed: int) -> dict[str, Any]:
+    def _evaluate(self, model, env, target: Any, seed: int) -> dict[str, Any]:
+        if not isinstance(env, gym.Env):  # the vector adapter: evaluate on one sub-env's worth
+            return self._evaluate_vector(model, env, target, seed)
         box = env.observation_space
         if self.config.step_based:
             box = gym.spaces.Box(*(b[slice(*self.config.target_slice)] for b in (box.low, box.high)))
@@ -206,4 +215,37 @@ class SB3Agent:
                 info["error"] if info.get("valid", True) and np.isfinite(info["error"]) else None
             )
             out["target_hit"] = bool(info.get("hit", False))
+        return out
+
+    def _evaluate_vector(self, model, venv, target: Any, seed: int) -> dict[str, Any]:
+        """:meth:`_evaluate` through the vector env: the grid targets ``num_envs`` at a time
+        (``reset(options={"targets": ...})``, as the batched throwing envs accept)."""
+        space = venv.observation_space
+        low, high = space.low.astype(float), space.high.astype(float)
+        axes = [np.linspace(lo, hi, self.config.eval_grid) for lo, hi in zip(low, high, strict=True)]
+        grid = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, len(low))
+        wanted = list(grid) + ([] if target is None else [np.asarray(target, dtype=float)])
+        k, errors, hits = venv.num_envs, [], []
+        inner = venv.venv
+        for lo in range(0, len(wanted), k):
+            chunk = wanted[lo : lo + k]
+            targets = np.stack(chunk + [chunk[-1]] * (k - len(chunk)))
+            obs, _ = inner.reset(seed=seed, options={"targets": targets})
+            actions = venv.env_action(model.predict(obs, deterministic=True)[0])
+            final = inner.step(actions.astype(np.float32))[4]["final_info"]
+            for i in range(len(chunk)):
+                errors.append(float(final["error"][i]) if final["valid"][i] else float("inf"))
+                hits.append(bool(final["hit"][i]))
+        n = len(grid)
+        grid_errors = np.array(errors[:n])
+        out: dict[str, Any] = {
+            "grid_targets": grid.tolist(),
+            "grid_errors_m": [e if np.isfinite(e) else None for e in grid_errors.tolist()],
+            "grid_hit_rate": float(np.mean(hits[:n])),
+            "grid_median_error_m": float(np.median(grid_errors)),
+        }
+        if target is not None:
+            out["target"] = list(np.asarray(target, dtype=float))
+            out["target_error_m"] = errors[n] if np.isfinite(errors[n]) else None
+            out["target_hit"] = hits[n]
         return out
