@@ -3,7 +3,10 @@
 The task is the full 6-D pose of the hand frame (``gripper_left_base_link``) in the
 ``base_link`` frame; the seven arm joints are redundant by one, and the null space pulls
 them towards the middle of their ranges (as in the paper, section 3.1). The solver is damped
-least squares, warm-started along a trajectory.
+least squares weighted by the joints' strength: the least-norm step minimises
+``sum_i dq_i^2 / e_i`` with ``e_i`` the URDF effort limit relative to the strongest joint, so
+the shoulder and elbow (18-45 Nm) take the motion the 3-6.6 Nm wrist joints need not make
+(with the SRDF's rotor inertia the wrist cannot throw otherwise: docs/environment.md).
 """
 
 from __future__ import annotations
@@ -45,6 +48,9 @@ class ArmIK:
         span = self.upper - self.lower
         self.pull_scale = (span.min() / span) ** 2
         self.damping, self.null_gain, self.tol = damping, null_gain, tol
+        # W^-1 of the weighted pseudo-inverse J# = W^-1 J^T (J W^-1 J^T + l I)^-1.
+        effort = self.model.effortLimit.copy()
+        self.inv_weight = effort / effort.max()
         self._diag = np.diag_indices(6)
 
     def forward(self, q: np.ndarray) -> pin.SE3:
@@ -61,13 +67,14 @@ class ArmIK:
         err = np.empty(6)
         err[:3] = position - current.translation
         err[3:] = pin.log3(rotation @ current.rotation.T)
-        gram = jac @ jac.T
+        jw = jac * self.inv_weight
+        gram = jw @ jac.T
         gram[self._diag] += self.damping
         pull = self.null_gain * self.pull_scale * (self.mid - q)
-        # dq = J+ err + (I - J+ J) pull, with the damped pseudo-inverse J+ = J^T (J J^T + l I)^-1;
+        # dq = J# err + (I - J# J) pull, with the weighted damped pseudo-inverse J#;
         # LAPACK's Cholesky solve directly: numpy.linalg.solve's overhead dominates at 6 x 6.
         _, x, _ = dposv(gram, err - jac @ pull)
-        dq = pull + jac.T @ x
+        dq = pull + jw.T @ x
         q = np.clip(q + dq, self.lower, self.upper)
         return q, float(np.linalg.norm(err[:3])), float(np.linalg.norm(err[3:]))
 
@@ -222,7 +229,7 @@ def solve_many(
         active, qa, err = active[todo], qa[todo], err[todo]
         jac = jac[0][todo] if jac else chain.forward(qa, jacobian=True)[2]
         pull = ik.null_gain * ik.pull_scale * (ik.mid - qa)
-        jt = np.swapaxes(jac, -1, -2)
-        x = np.linalg.solve(jac @ jt + eye, (err - (jac @ pull[..., None])[..., 0])[..., None])
-        q[active] = np.clip(qa + pull + (jt @ x)[..., 0], ik.lower, ik.upper)
+        jwt = np.swapaxes(jac * ik.inv_weight, -1, -2)  # (J W^-1)^T, as in ArmIK.step
+        x = np.linalg.solve(jac @ jwt + eye, (err - (jac @ pull[..., None])[..., 0])[..., None])
+        q[active] = np.clip(qa + pull + (jwt @ x)[..., 0], ik.lower, ik.upper)
     return q, pe, oe

@@ -32,8 +32,10 @@ class PhysicsParams:
     """Ball mass (kg)."""
     ball_radius: float = 0.033
     """Ball radius (m)."""
-    spoon_length: float = 0.30
-    """Length of the spoon's stick from the hand to the cup centre (m)."""
+    spoon_length: float = 0.40
+    """Length of the spoon's stick from the hand to the cup centre (m). 0.40 (v0: 0.30): with
+    the torque limits and the SRDF's rotor inertia the arm swings no faster than tau ~0.8 s,
+    and the longer lever brings the landings back over the whole target area."""
     spoon_stiffness: float = 8.0
     """Stiffness of the spoon's sprung hinge (Nm/rad)."""
     spoon_damping: float = 0.1
