@@ -51,7 +51,7 @@ def run(args: argparse.Namespace) -> dict:
     if args.n < 1:
         raise ValueError(f"--n must be >= 1, got {args.n}")
     actions = valid_random_actions(args.n, args.seed)
-    env = gym.make("throwing/TalosThrow-v0")
+    env = gym.make("throwing/TalosThrow-v1")
     env.reset(seed=args.seed)
     area = env.unwrapped.target_area
     targets = env.unwrapped.np_random.uniform(area.low, area.high, (args.n, 2))

@@ -73,7 +73,7 @@ def test_zero_action_holds_the_start_pose_and_truncates():
 
 def test_scripted_default_throw_lands_like_the_one_step_env(scripted, default_throw):
     target = (1.6, 0.5)
-    base = gym.make("throwing/TalosThrow-v0")
+    base = gym.make("throwing/TalosThrow-v1")
     base.reset(options={"target": target})
     reference = base.step(default_throw)[4]
     env = gym.make(ID, shaping=0.0)

@@ -13,7 +13,7 @@ K = 3
 
 
 def _actions(env_id: str, space: gym.spaces.Box, seed: int) -> np.ndarray:
-    if env_id.endswith(("TalosThrow-v0", "TalosThrowRealityGap-v0")):
+    if env_id.endswith(("TalosThrow-v1", "TalosThrowRealityGap-v1")):
         actions = np.stack([default_throw()] * K).astype(np.float32)
         actions[1, 75], actions[2, 75] = 0.7, 1.0
         return actions
@@ -28,7 +28,7 @@ def _equal_infos(a: dict, b: dict, keys) -> None:
 
 @pytest.mark.parametrize("env_id", IDS)
 def test_vector_step_equals_single_env_steps(env_id):
-    assert {"throwing/TalosThrow-v0", "throwing/TalosThrowLatent-v0"} <= set(IDS)
+    assert {"throwing/TalosThrow-v1", "throwing/TalosThrowLatent-v1"} <= set(IDS)
     vec = gym.make_vec(env_id, num_envs=K, vectorization_mode="vector_entry_point")
     assert vec.metadata["autoreset_mode"] == gym.vector.AutoresetMode.SAME_STEP
     assert vec.num_envs == K and vec.action_space.shape[0] == K
@@ -54,7 +54,7 @@ def test_vector_step_equals_single_env_steps(env_id):
 
 
 def test_vector_env_checks_its_input():
-    vec = gym.make_vec("throwing/TalosThrow-v0", num_envs=2, vectorization_mode="vector_entry_point")
+    vec = gym.make_vec("throwing/TalosThrow-v1", num_envs=2, vectorization_mode="vector_entry_point")
     vec.reset(seed=0)
     with pytest.raises(ValueError, match="shape"):
         vec.step(np.zeros((3, 76)))
@@ -65,7 +65,7 @@ def test_vector_env_checks_its_input():
     with pytest.raises(ValueError, match="outside the target area"):
         vec.reset(options={"target": (5.0, 0.5)})
     with pytest.raises(ValueError, match="num_envs"):
-        gym.make_vec("throwing/TalosThrow-v0", num_envs=0, vectorization_mode="vector_entry_point")
+        gym.make_vec("throwing/TalosThrow-v1", num_envs=0, vectorization_mode="vector_entry_point")
 
 
 def test_batch_results_do_not_depend_on_workers_or_batch():
@@ -106,9 +106,9 @@ def test_cmaes_generation_through_the_vector_env_equals_the_sequential_run():
 
     target = (1.5, 0.5)
     config = CMAESConfig(popsize=4, sigma=0.05)
-    env = gym.make("throwing/TalosThrow-v0")
+    env = gym.make("throwing/TalosThrow-v1")
     seq = CMAES(config).run(env, budget=9, seed=3, target=target, initial=default_throw(), stop_at_hit=False)
-    vec = gym.make_vec("throwing/TalosThrow-v0", num_envs=4, vectorization_mode="vector_entry_point")
+    vec = gym.make_vec("throwing/TalosThrow-v1", num_envs=4, vectorization_mode="vector_entry_point")
     par = CMAES(config).run(vec, budget=9, seed=3, target=target, initial=default_throw(), stop_at_hit=False)
     assert len(seq) == len(par) == 9
     np.testing.assert_array_equal(np.array(seq.actions), np.array(par.actions))
@@ -119,7 +119,7 @@ def test_cmaes_generation_through_the_vector_env_equals_the_sequential_run():
 def test_sb3_trains_on_several_envs_through_the_vector_env():
     from agents.sb3 import SB3Agent, SB3Config
 
-    vec = gym.make_vec("throwing/TalosThrow-v0", num_envs=2, vectorization_mode="vector_entry_point")
+    vec = gym.make_vec("throwing/TalosThrow-v1", num_envs=2, vectorization_mode="vector_entry_point")
     history = SB3Agent("ppo", SB3Config(eval_grid=2)).run(vec, budget=16, seed=0, target=(1.5, 0.5))
     assert len(history) >= 16
     low, high = action_bounds_float()

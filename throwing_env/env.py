@@ -45,12 +45,13 @@ TARGET_AREA = TargetArea()
 
 @functools.cache
 def default_throw() -> np.ndarray:
-    """The default throw: a minimum-jerk swing from start to goal fitted with N = 25, tau = 0.8 s.
+    """The default throw: a minimum-jerk swing from start to goal fitted with N = 25, tau = 0.9 s.
 
-    It lands about 1.6 m away at 0.5 m height on ``TalosThrow-v0``; its weights reach 380
+    It lands about 1.7 m away at 0.5 m height on ``TalosThrow-v1`` (0.8 s, v0's choice, is at
+    the torque limit of the v1 arm and lands 1.97 m away); its weights reach 380
     (x), 152 (z) and 1,194 (rot_y) in magnitude, well inside :func:`action_bounds`."""
     theta = DEFAULT_LAYOUT.fit(CDMP(), *minimum_jerk_demo(DEFAULT_LAYOUT, duration=1.0))
-    theta[DEFAULT_LAYOUT.tau] = 0.8
+    theta[DEFAULT_LAYOUT.tau] = 0.9
     theta.setflags(write=False)
     return theta
 
@@ -167,10 +168,10 @@ class TalosThrowEnv(gym.Env):
     ``trajectory`` (times, joint positions and references, spoon path, ball path).
 
     ## Arguments
-    ``gym.make("throwing/TalosThrow-v0", physics=None, render_mode=None, record_trajectory=False,
+    ``gym.make("throwing/TalosThrow-v1", physics=None, render_mode=None, record_trajectory=False,
     width=640, height=480)``. ``physics`` is a dict of
     :class:`~throwing_env.physics.PhysicsParams` overrides (or a ``PhysicsParams``) applied to
-    the id's base physics; ``throwing/TalosThrowRealityGap-v0`` starts from ``REALITY_GAP``
+    the id's base physics; ``throwing/TalosThrowRealityGap-v1`` starts from ``REALITY_GAP``
     (softer servos, in-loop latency, another ball and spoon, seeded execution noise, release
     variability and landing-measurement noise, a compliant stance; see docs/environment.md).
     ``render_mode``: ``"rgb_array"`` (the scene after the throw), ``"rgb_array_list"`` (every

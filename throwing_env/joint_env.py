@@ -60,7 +60,7 @@ class TalosThrowJointEnv(gym.Env):
     """TALOS throws a ball by step-based joint control; one step is one 20 ms control period.
 
     ## Description
-    The step-based twin of ``throwing/TalosThrow-v0``: the same MuJoCo model, physics
+    The step-based twin of ``throwing/TalosThrow-v1``: the same MuJoCo model, physics
     parameters, start state (arm at the start pose, ball settled in the cup) and target area,
     but instead of one whole CDMP throw per step the policy moves the seven left-arm joints'
     position references every control period (20 ms = 10 physics steps of 2 ms) until the ball
