@@ -156,6 +156,15 @@ def _final_info(infos: dict, key: str, values: np.ndarray) -> None:
     final[f"_{key}"] = np.ones(len(values), dtype=bool)
 
 
+def _flag_final(infos: dict, clipped: np.ndarray, key: str) -> None:
+    """The single wrappers' clip flags for a vector step's ``final_info``, row by row."""
+    _final_info(infos, key, clipped)
+    final = infos["final_info"]
+    theta_clipped = np.asarray(final["action_clipped"], dtype=bool)
+    _final_info(infos, "theta_clipped", theta_clipped)
+    final["action_clipped"] = clipped | theta_clipped
+
+
 class LatentVectorWrapper(gym.vector.VectorWrapper):
     """:class:`LatentActionWrapper` for a batched vector env: each row is decoded on its own
     (so a vector step equals the single-env steps), the throws are stepped as one batch."""
@@ -176,8 +185,10 @@ class LatentVectorWrapper(gym.vector.VectorWrapper):
         z = np.asarray(actions, dtype=float)
         if z.ndim != 2 or len(z) != self.num_envs:
             raise ValueError(f"latent actions must have shape {self.action_space.shape}, got {z.shape}")
-        thetas = np.stack([self.codec.decode(_check(a, self.single_action_space.shape, "latent")) for a in z])
+        checked = [_check(a, self.single_action_space, "latent") for a in z]
+        thetas = np.stack([self.codec.decode(a) for a, _ in checked])
         obs, rewards, terminated, truncated, infos = self.env.step(thetas)
+        _flag_final(infos, np.array([c for _, c in checked]), "latent_action_clipped")
         _final_info(infos, "theta", thetas)
         _final_info(infos, "latent", z.copy())
         return obs, rewards, terminated, truncated, infos
@@ -219,9 +230,10 @@ class ResidualVectorWrapper(gym.vector.VectorWrapper):
         a = np.asarray(actions, dtype=float)
         if a.ndim != 2 or len(a) != self.num_envs:
             raise ValueError(f"residual actions must have shape {self.action_space.shape}, got {a.shape}")
-        thetas, bases = [], []
+        thetas, bases, clipped = [], [], []
         for row, (theta, z0) in zip(a, self._base, strict=True):
-            row = _check(row, self.single_action_space.shape, "residual")
+            row, was_clipped = _check(row, self.single_action_space, "residual")
+            clipped.append(was_clipped)
             if self.codec is None:
                 thetas.append(theta + self.scale * row)
             else:
@@ -229,6 +241,7 @@ class ResidualVectorWrapper(gym.vector.VectorWrapper):
             bases.append(theta.copy())
         thetas = np.stack(thetas)
         obs, rewards, terminated, truncated, infos = self.env.step(thetas)
+        _flag_final(infos, np.array(clipped), "residual_action_clipped")
         _final_info(infos, "theta", thetas)
         _final_info(infos, "gpr_theta", np.stack(bases))
         self._set_targets(obs)  # same-step autoreset: new targets

@@ -9,6 +9,8 @@ import throwing_env  # noqa: F401
 from throwing_env.env import default_throw
 
 IDS = sorted(i for i in gym.registry if i.startswith("throwing/"))
+JOINT_IDS = [i for i in IDS if "Joint" in i]  # step-based: many steps per episode
+EPISODIC_IDS = [i for i in IDS if i not in JOINT_IDS]
 K = 3
 
 
@@ -26,7 +28,22 @@ def _equal_infos(a: dict, b: dict, keys) -> None:
         np.testing.assert_array_equal(np.asarray(a[key]), np.asarray(b[key]), err_msg=key)
 
 
-@pytest.mark.parametrize("env_id", IDS)
+@pytest.mark.parametrize("env_id", JOINT_IDS)
+def test_step_based_twin_has_a_same_step_vector_entry_point(env_id):
+    vec = gym.make_vec(env_id, num_envs=2, vectorization_mode="vector_entry_point")
+    assert vec.metadata["autoreset_mode"] == gym.vector.AutoresetMode.SAME_STEP
+    obs, _ = vec.reset(seed=3)
+    single = gym.make(env_id)
+    np.testing.assert_array_equal(single.reset(seed=3)[0], obs[0])
+    zero = np.zeros((2, 7), dtype=np.float32)
+    obs, rewards, terminated, truncated, _ = vec.step(zero)
+    o, r, *_ = single.step(zero[0])
+    np.testing.assert_array_equal(o, obs[0])
+    assert r == rewards[0] and not (terminated.any() or truncated.any())
+    vec.close()
+
+
+@pytest.mark.parametrize("env_id", EPISODIC_IDS)
 def test_vector_step_equals_single_env_steps(env_id):
     assert {"throwing/TalosThrow-v1", "throwing/TalosThrowLatent-v1"} <= set(IDS)
     vec = gym.make_vec(env_id, num_envs=K, vectorization_mode="vector_entry_point")

@@ -32,8 +32,13 @@ register(
     vector_entry_point="throwing_env.vector:make_reality_gap_vector_env",
 )
 # The step-based twins truncate at their own time limit (an argument), so no TimeLimit here.
-register(id="throwing/TalosThrowJoint-v1", entry_point="throwing_env.joint_env:TalosThrowJointEnv")
+register(
+    id="throwing/TalosThrowJoint-v1",
+    entry_point="throwing_env.joint_env:TalosThrowJointEnv",
+    vector_entry_point="throwing_env.joint_env:make_joint_vector_env",
+)
 register(
     id="throwing/TalosThrowJointRealityGap-v1",
     entry_point="throwing_env.joint_env:make_reality_gap_joint_env",
+    vector_entry_point="throwing_env.joint_env:make_reality_gap_joint_vector_env",
 )

@@ -7,6 +7,7 @@ per-period control loop and the observation.
 
 from __future__ import annotations
 
+import functools
 from typing import Any
 
 import gymnasium as gym
@@ -438,3 +439,18 @@ class TalosThrowJointEnv(gym.Env):
 
 def make_reality_gap_joint_env(**kwargs) -> TalosThrowJointEnv:
     return TalosThrowJointEnv(base_physics=REALITY_GAP, **kwargs)
+
+
+def make_joint_vector_env(num_envs: int, **kwargs) -> gym.vector.SyncVectorEnv:
+    """``gym.make_vec(..., vectorization_mode="vector_entry_point")`` of the step-based twin:
+    its episodes last many steps and end at different times, so there is nothing to batch in
+    one MuJoCo call; a synchronous vector env with same-step autoreset (a finished episode's
+    last observation is in ``info["final_obs"]``, as for the one-step envs)."""
+    return gym.vector.SyncVectorEnv(
+        [functools.partial(TalosThrowJointEnv, **kwargs) for _ in range(num_envs)],
+        autoreset_mode=gym.vector.AutoresetMode.SAME_STEP,
+    )
+
+
+def make_reality_gap_joint_vector_env(num_envs: int, **kwargs) -> gym.vector.SyncVectorEnv:
+    return make_joint_vector_env(num_envs, base_physics=REALITY_GAP, **kwargs)

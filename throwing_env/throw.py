@@ -365,7 +365,7 @@ class ThrowSimulator:
         chunks: list[list[np.ndarray]] = [[] for _ in range(n)]
         landing: list[tuple | None] = [None] * n
         limit = [len(c) + int(np.ceil(MAX_FLIGHT_TIME / self.dt)) for c in ctrls]
-        state = np.array(starts).reshape(n, -1)
+        state = np.array(starts, dtype=float).reshape(n, len(self.initial_state))
         active = list(range(n))
         start = 0
         while active:
