@@ -99,3 +99,15 @@ def test_learn_ppo_in_the_step_based_joint_space(tmp_path, capsys):
     assert "hit rate" in capsys.readouterr().out
     assert main(["learn", "--agent", "power", "--space", "joint", "--budget", "3"]) == 2
     assert "step-based" in capsys.readouterr().err
+
+
+def test_bench_set_overrides_config_fields_by_type():
+    from benchmarks.cli.bench import _override
+    from benchmarks.experiments.latent_vs_cdmp import Config
+
+    config = _override(Config(), ["n_seeds=2", "agent=cmaes", "budget=30"])
+    assert (config.n_seeds, config.agent, config.budget) == (2, "cmaes", 30)
+    with pytest.raises(ValueError, match="FIELD=VALUE"):
+        _override(Config(), ["n_seedz=2"])
+    with pytest.raises(ValueError, match="invalid literal"):
+        _override(Config(), ["n_seeds=two"])

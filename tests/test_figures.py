@@ -47,11 +47,13 @@ def test_ae_grid_figure_is_readable_and_marks_the_paper(captured, tmp_path):
         "MSE_pos": 0.003 * (1 + 0.3 * rng.random(shape)),
         "MSE_phi": np.radians(0.1) * (1 + 0.3 * rng.random(shape)),
         "MSE_theta": 28 * (1 + 0.3 * rng.random(shape)),
+        "tau_error_s": 0.02 * (1 + 0.3 * rng.random(shape)),
+        "landing_shift_median_m": 0.04 * (1 + 0.3 * rng.random(shape)),
     }
     ae_grid._plot(tmp_path / "g.png", grid, config)
     (fig,) = captured
     axes = [ax for ax in fig.axes if ax.get_xlabel()]
-    assert len(axes) == 3
+    assert len(axes) == 5
     for ax in axes:
         for axis in "xy":
             boxes = _labels(ax, axis)

@@ -19,10 +19,14 @@ def sim():
 
 
 def _random_thetas(n: int, seed: int) -> np.ndarray:
+    """Throws near the default one (weights +- 40 / 30, v0's box): a uniform draw from the
+    v1 box is almost never reachable, so it would test nothing here."""
     low, high = action_bounds()
+    half = np.full(low.size, 40.0)
+    half[50:75] = 30.0
     rng = np.random.default_rng(seed)
-    thetas = rng.uniform(low, high, (n, low.size)).astype(float)
-    thetas[:, -1] = rng.uniform(0.7, 1.3, n)
+    thetas = np.clip(default_throw() + rng.uniform(-half, half, (n, low.size)), low, high)
+    thetas[:, -1] = rng.uniform(0.8, 1.3, n)
     return thetas
 
 

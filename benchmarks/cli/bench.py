@@ -47,6 +47,13 @@ def register(subparsers: argparse._SubParsersAction) -> None:
             help="local: joblib on this machine; ray: tasks on a Ray cluster (RAY_ADDRESS)",
         )
         sub.add_argument("--out", type=Path, default=None, help=f"results folder (default results/{name})")
+        sub.add_argument(
+            "--set",
+            action="append",
+            default=[],
+            metavar="FIELD=VALUE",
+            help="override a Config field (repeatable), e.g. --set n_seeds=2 --set spaces=cdmp,latent",
+        )
         if name == "agents-x-spaces":
             sub.add_argument(
                 "--agents",
@@ -66,6 +73,7 @@ def _run_experiment(args: argparse.Namespace) -> int:
     config = module.Config.quick() if args.quick else module.Config()
     if getattr(args, "agents", None):
         config = config.with_agents(tuple(a.strip() for a in args.agents.split(",") if a.strip()))
+    config = _override(config, args.set)
     out = args.out or Path("results") / args.experiment
     out.mkdir(parents=True, exist_ok=True)
     total = len(module.cells(config)) if hasattr(module, "cells") else None
@@ -75,6 +83,29 @@ def _run_experiment(args: argparse.Namespace) -> int:
     print(text if len(text) < 6000 else text[:6000] + "\n...")
     print(f"results in {out} ({summary.get('wall_time_s', 0):.1f} s)")
     return 0
+
+
+def _override(config, assignments: list[str]):
+    """``config`` with ``FIELD=VALUE`` overrides, each value parsed as its field's type."""
+    import dataclasses
+
+    fields = {f.name: f for f in dataclasses.fields(config)}
+    changes = {}
+    for item in assignments:
+        name, sep, text = item.partition("=")
+        if not sep or name not in fields:
+            raise ValueError(f"--set wants FIELD=VALUE with FIELD one of {sorted(fields)}, got {item!r}")
+        current = getattr(config, name)
+        if isinstance(current, tuple):
+            kind = type(current[0]) if current else str
+            changes[name] = tuple(kind(v.strip()) for v in text.split(",") if v.strip())
+        elif isinstance(current, bool):
+            changes[name] = text.lower() in ("1", "true", "yes")
+        elif isinstance(current, int | float | str):
+            changes[name] = type(current)(text)
+        else:
+            raise ValueError(f"--set cannot set {name} (a {type(current).__name__})")
+    return dataclasses.replace(config, **changes)
 
 
 def _run(args: argparse.Namespace) -> int:

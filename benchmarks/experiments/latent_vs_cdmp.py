@@ -142,7 +142,8 @@ def _plot(path: Path, by_space: dict[str, list[dict]], budget: int, p_value: flo
     plt = pyplot()
     fig, ax = plt.subplots(figsize=(7, 4.2))
     x = np.arange(1, budget + 1)
-    for space, color in (("cdmp", "tab:orange"), ("latent", "tab:blue"), ("tau_fixed", "tab:gray")):
+    colors = {"cdmp": "tab:orange", "latent": "tab:blue", "tau_fixed": "tab:gray"}
+    for space, color in ((s, c) for s, c in colors.items() if s in by_space):
         curves = np.array([best_so_far(r["errors"], budget) for r in by_space[space]])
         curves = np.where(np.isfinite(curves), curves, np.nan)  # no valid throw yet
         q25, median, q75 = np.nanquantile(curves, [0.25, 0.5, 0.75], axis=0)
