@@ -23,38 +23,8 @@ from throwing_env.throw import HIT_RADIUS, RELEASE_DISTANCE, VELOCITY_LIMITS, Th
 CONTROL_PERIOD = 0.02
 #: Episodes without a landing are truncated after this long (s).
 TIME_LIMIT = 2.0
-#: A servo may sit at its force (URDF effort) limit this long in a row (s); longer is invalid.
-SATURATION_TOLERANCE = 0.02
 #: Weight of the potential-based shaping term (0 switches it off).
 SHAPING = 0.1
-
-
-def check_motion_limits(
-    qvel: np.ndarray, force: np.ndarray, force_limit: np.ndarray, run: np.ndarray, dt: float
-) -> tuple[tuple[str, str] | None, np.ndarray]:
-    """``((reason, detail) or None, run)``: has the executed motion broken a limit?
-
-    ``qvel`` are the arm joints' executed velocities and ``force`` the position servos' force
-    demands (before the actuator clamps them), rows = physics steps; ``run`` counts each joint's
-    physics steps at its force limit in a row so far (carried between calls, returned updated).
-    Invalid: any joint faster than its URDF velocity limit, or a servo at its URDF effort limit
-    for longer than ``SATURATION_TOLERANCE`` in a row. The one place where this env judges
-    limits (to be pointed at the shared executed-motion check).
-    """
-    velocity = np.abs(qvel) / VELOCITY_LIMITS
-    if velocity.max() > 1.0:
-        joint = int(np.argmax(velocity.max(axis=0)))
-        return ("velocity_limit", f"arm joint {joint + 1} moved at {velocity.max():.2f} x its limit"), run
-    run = run.copy()
-    longest = run.copy()
-    for saturated in np.abs(force) >= force_limit:
-        run = np.where(saturated, run + 1, 0)
-        longest = np.maximum(longest, run)
-    if longest.max() * dt > SATURATION_TOLERANCE + 1e-9:
-        joint = int(np.argmax(longest))
-        detail = f"arm joint {joint + 1} at its effort limit for {longest.max() * dt * 1e3:.0f} ms in a row"
-        return ("torque_limit", detail), run
-    return None, run
 
 
 class TalosThrowJointEnv(gym.Env):
@@ -201,7 +171,7 @@ class TalosThrowJointEnv(gym.Env):
         if options:
             raise ValueError(f"unknown reset option(s) {sorted(options)}; known: target")
         self._target = target.astype(float)
-        self._start_episode()
+        self._start_episode(self.np_random)
         if self.physics.execution_noise > 0:
             noise = self.physics.execution_noise
             self._speed = 1.0 + noise * self.np_random.standard_normal()
@@ -231,13 +201,11 @@ class TalosThrowJointEnv(gym.Env):
         times = self._time + fraction * self.control_period
         bump = np.sin(np.pi * np.clip(times / self.time_limit, 0.0, 1.0))
         q_ref = old + fraction * (new - old) + bump * self._offset
-        # No velocity feed-forward: a reference velocity that jumps every period would jump the
-        # servo command with it and saturate the 3 Nm wrist (measured on the default throw).
+        # No velocity feed-forward (ThrowSimulator.controls adds one): a reference velocity that
+        # jumps every period would jump the servo command with it and saturate the wrist.
+        # The in-loop latency (control_delay) lives in the servo gains, as in the one-step env.
         ctrl = np.clip(q_ref, self._ctrl_low, self._ctrl_high)
-        if sim.delay_steps:  # the actuators see the command of delay_steps physics steps ago
-            queue = np.vstack([self._delayed, ctrl])
-            ctrl, self._delayed = queue[:n], queue[n:]
-        rows = sim._run(self._row[:-3], ctrl)
+        rows = sim._run(self._row[None, : -sim._nsens], ctrl[None])[0]
         self._q_ref, self._time, self._n_steps = new, float(times[-1, 0]), self._n_steps + 1
 
         clip_flag = bool(np.any(clipped != a))
@@ -250,14 +218,17 @@ class TalosThrowJointEnv(gym.Env):
         before = self._distance(previous)
         terminated = truncated = False
         ending = None
-        if not np.all(np.isfinite(rows)) or np.abs(rows[:, 1 + sim._nq : -3]).max() > 1e3:
+        if not np.all(np.isfinite(rows)) or np.abs(rows[:, 1 + sim._nq : -sim._nsens]).max() > 1e3:
             ending = ("unstable", "the simulation diverged")
         else:
-            self._record(rows, ctrl, q_ref)
+            self._record(rows, q_ref)
             self._row = rows[-1]
-            ending, self._saturation_run = check_motion_limits(
-                self._qvel(rows), self._force(rows, ctrl), sim.force_limit, self._saturation_run, sim.dt
-            )
+            # The one-step env's rule on the executed motion so far: peak velocity, and each
+            # joint's total time at its effort limit over the whole episode.
+            self._limits = sim.executed_limits(self._executed())
+            if self._limits["reason"]:
+                reason, detail = self._limits["reason"].split(": ", 1)
+                ending = (reason, detail)
         if ending is not None:
             terminated = True
             result = self._invalid(*ending)
@@ -265,7 +236,7 @@ class TalosThrowJointEnv(gym.Env):
             landing = sim._find_landing(np.vstack([previous[None], rows]), self._target)
             if landing is not None:
                 terminated = True
-                result = self._landed(len(self._rows) - len(rows) - 1 + landing[0], landing[1])
+                result = self._landed(self._n_rows - len(rows) - 1 + landing[0], landing[1])
             elif self._n_steps >= self.max_steps:
                 truncated = True
                 result = self._invalid("no_landing", f"no landing within {self.time_limit:.2f} s")
@@ -285,62 +256,65 @@ class TalosThrowJointEnv(gym.Env):
         return self._observation(), float(reward), terminated, truncated, info
 
     # ------------------------------------------------------------ episode
-    def _start_episode(self) -> None:
+    def _start_episode(self, rng: np.random.Generator | None = None) -> None:
+        """Start state (with ``rng``: the reality gap's release variability, as the one-step env)."""
         sim = self.simulator
-        state = sim.initial_state
-        self._row = np.concatenate([state, self._cup_position(state)])
+        state = sim.start_state(rng)
+        self._row = np.concatenate([state, self._sensors(state)])
         self._q_ref = sim.q_start.copy()
-        self._delayed = np.repeat(self._q_ref[None], sim.delay_steps, axis=0)
         self._time, self._n_steps, self._done = 0.0, 0, False
         self._speed, self._offset = 1.0, np.zeros(7)
-        self._rows = [self._row]  # every physics step of the episode, start state first
-        self._tracking = self._saturated = 0.0
-        self._velocity_ratio = self._torque_ratio = 0.0
-        self._saturation_run = np.zeros(7, dtype=int)
+        # Every physics step of the episode, start state first (rows of ThrowSimulator._run).
+        self._states = np.empty((self.max_steps * self.substeps + 1, len(self._row)))
+        self._states[0], self._n_rows = self._row, 1
+        self._tracking = 0.0
+        self._limits = {
+            "velocity_limit_ratio": 0.0,
+            "torque_limit_ratio": 0.0,
+            "torque_saturation": 0.0,
+            "torque_saturation_time": 0.0,
+            "reason": "",
+        }  # nothing executed yet
 
-    def _cup_position(self, state: np.ndarray) -> np.ndarray:
+    def _sensors(self, state: np.ndarray) -> np.ndarray:
+        """Sensordata of ``state`` as a row of ``_run`` has it (cup position, joint torques),
+        the servos commanded to hold the start pose."""
         import mujoco
 
         sim = self.simulator
         mujoco.mj_setState(sim.model, sim.data, state, mujoco.mjtState.mjSTATE_FULLPHYSICS)
-        mujoco.mj_kinematics(sim.model, sim.data)
-        return sim.data.site_xpos[sim.ids.cup_site].copy()
+        sim.data.ctrl[:] = sim.q_start
+        mujoco.mj_forward(sim.model, sim.data)
+        return sim.data.sensordata.copy()
 
-    def _qvel(self, rows: np.ndarray) -> np.ndarray:
-        return rows[:, 1 + self.simulator._nq + self.simulator.ids.arm_dof]
+    def _executed(self) -> np.ndarray:
+        """The episode's rows after the start state (the executed motion)."""
+        return self._states[1 : self._n_rows]
 
-    def _force(self, rows: np.ndarray, ctrl: np.ndarray) -> np.ndarray:
-        """Position servo force demand (before the force limit clamps it), as in ThrowSimulator."""
-        p = self.physics
-        return p.kp * (ctrl - rows[:, 1 + self.simulator.ids.arm_qpos]) - p.kv * self._qvel(rows)
-
-    def _record(self, rows: np.ndarray, ctrl: np.ndarray, q_ref: np.ndarray) -> None:
-        sim = self.simulator
-        self._rows.extend(rows)
-        force = np.abs(self._force(rows, ctrl))
-        self._tracking = max(self._tracking, float(np.abs(rows[:, 1 + sim.ids.arm_qpos] - q_ref).max()))
-        self._saturated += float(np.sum(np.any(force >= sim.force_limit, axis=1)))
-        self._velocity_ratio = max(
-            self._velocity_ratio, float((np.abs(self._qvel(rows)) / VELOCITY_LIMITS).max())
-        )
-        self._torque_ratio = max(self._torque_ratio, float((force / sim.force_limit).max()))
+    def _record(self, rows: np.ndarray, q_ref: np.ndarray) -> None:
+        arm = 1 + self.simulator.ids.arm_qpos
+        self._states[self._n_rows : self._n_rows + len(rows)] = rows
+        self._n_rows += len(rows)
+        self._tracking = max(self._tracking, float(np.abs(rows[:, arm] - q_ref).max()))
 
     def _distance(self, row: np.ndarray) -> float:
         i = 1 + self.simulator.ids.ball_qpos
         return float(np.hypot(row[i] - self._target[0], row[i + 2] - self._target[1]))
 
     def _common(self) -> dict[str, Any]:
+        limits = self._limits
         return {
             "max_tracking_error": self._tracking,
-            "velocity_limit_ratio": self._velocity_ratio,
-            "torque_ratio": self._torque_ratio,
-            "torque_saturation": self._saturated / max(1, len(self._rows) - 1),
+            "velocity_limit_ratio": limits["velocity_limit_ratio"],
+            "torque_limit_ratio": limits["torque_limit_ratio"],
+            "torque_saturation": limits["torque_saturation"],
+            "torque_saturation_time": limits["torque_saturation_time"],
             "ik_error": 0.0,
-            "n_physics_steps": len(self._rows) - 1,
+            "n_physics_steps": self._n_rows - 1,
         }
 
     def _invalid(self, reason: str, detail: str) -> dict[str, Any]:
-        released, release_time, release_velocity = self._release(np.array(self._rows))
+        released, release_time, release_velocity = self._release(self._states[: self._n_rows])
         return {
             "valid": False,
             "invalid_reason": f"{reason}: {detail}",
@@ -355,10 +329,13 @@ class TalosThrowJointEnv(gym.Env):
 
     def _landed(self, k: int, frac: float) -> dict[str, Any]:
         """The ball came down between episode rows ``k`` and ``k + 1`` (fraction ``frac``)."""
-        states = np.array(self._rows[: k + 2])
+        states = self._states[: k + 2]
         ball, _ = self.simulator._ball(states)
         p = ball[k] + frac * (ball[k + 1] - ball[k])
         point = np.array([p[0], p[2]])
+        noise = self.physics.landing_noise
+        if noise > 0:  # what a camera would report, as in the one-step env
+            point = point + noise * self.np_random.standard_normal(2)
         error = float(np.linalg.norm(point - self._target))
         released, release_time, release_velocity = self._release(states)
         valid = released
@@ -377,8 +354,10 @@ class TalosThrowJointEnv(gym.Env):
     def _release(self, states: np.ndarray) -> tuple[bool, float, np.ndarray]:
         """As ThrowSimulator: released if the ball is away from the cup at the end; the release is
         the first state after the last one near the cup."""
-        ball, vel = self.simulator._ball(states)
-        near = np.linalg.norm(ball - states[:, -3:], axis=1) < RELEASE_DISTANCE
+        sim = self.simulator
+        ball, vel = sim._ball(states)
+        cup = states[:, states.shape[1] - sim._nsens :][:, :3]
+        near = np.linalg.norm(ball - cup, axis=1) < RELEASE_DISTANCE
         if near[-1]:
             return False, float("inf"), np.array([np.inf, np.inf])
         i = int(np.flatnonzero(near)[-1]) + 1 if near.any() else 0
@@ -406,7 +385,7 @@ class TalosThrowJointEnv(gym.Env):
         from throwing_env.rendering import render_frame
 
         sim = self.simulator
-        ball = np.array(self._rows[::5])[:, 1 + sim.ids.ball_qpos : 4 + sim.ids.ball_qpos]
+        ball = self._states[: self._n_rows : 5][:, 1 + sim.ids.ball_qpos : 4 + sim.ids.ball_qpos]
         return render_frame(self, self._row[1 : 1 + sim._nq], ball)
 
     def render(self):
