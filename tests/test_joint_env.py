@@ -9,8 +9,7 @@ from gymnasium.utils.env_checker import check_env
 
 import throwing_env  # noqa: F401
 from throwing_env.env import INVALID_PENALTY
-from throwing_env.joint_env import check_motion_limits
-from throwing_env.throw import VELOCITY_LIMITS
+from throwing_env.throw import TORQUE_SATURATION_TOL, VELOCITY_LIMITS
 
 ID, GAP_ID = "throwing/TalosThrowJoint-v1", "throwing/TalosThrowJointRealityGap-v1"
 LANDING_KEYS = {
@@ -24,7 +23,9 @@ LANDING_KEYS = {
     "release_velocity",
     "max_tracking_error",
     "velocity_limit_ratio",
+    "torque_limit_ratio",
     "torque_saturation",
+    "torque_saturation_time",
     "ik_error",
     "n_physics_steps",
     "action_clipped",
@@ -108,19 +109,24 @@ def test_limits_end_the_episode():
     assert total == -INVALID_PENALTY
 
 
-def test_check_motion_limits():
-    limit = np.full(7, 3.0)
-    still, run = np.zeros((10, 7)), np.zeros(7, dtype=int)
-    assert check_motion_limits(still, still, limit, run, 0.002)[0] is None
-    fast = still.copy()
-    fast[3, 6] = 1.01 * VELOCITY_LIMITS[6]
-    assert check_motion_limits(fast, still, limit, run, 0.002)[0][0] == "velocity_limit"
-    force = still.copy()
-    force[:, 2] = 3.0  # at the limit for 10 steps = 20 ms: allowed, and carried to the next call
-    ok, run = check_motion_limits(still, force, limit, run, 0.002)
-    assert ok is None and run[2] == 10
-    broken, _ = check_motion_limits(still[:1], force[:1], limit, run, 0.002)
-    assert broken[0] == "torque_limit" and "arm joint 3" in broken[1]
+@pytest.mark.parametrize("scale", [1.0, -1.0, 0.5])
+def test_limits_are_the_one_step_envs_rule_over_the_whole_episode(scale):
+    """ThrowSimulator.executed_limits on every executed physics step so far: each joint's time at
+    its effort limit adds up over the steps, and the episode ends at the first step past a limit."""
+    env = gym.make(ID).unwrapped
+    *_, terminated, _, info, steps = run_episode(env, np.full((100, 7), scale), seed=0)
+    sim, rows = env.simulator, env._executed()
+    assert terminated and len(rows) == steps * env.substeps == info["n_physics_steps"]
+    limits = sim.executed_limits(rows)
+    assert info["invalid_reason"] == limits["reason"] != ""
+    for key in ("velocity_limit_ratio", "torque_limit_ratio", "torque_saturation", "torque_saturation_time"):
+        assert info[key] == limits[key]
+    assert sim.executed_limits(rows[: -env.substeps])["reason"] == ""  # the step before was valid
+    if info["invalid_reason"].startswith("torque_limit"):
+        torque = np.abs(rows[:, rows.shape[1] - sim._nsens :][:, sim.ids.torque_sensor])
+        at_clamp = (torque >= sim.force_limit - 1e-6).sum(axis=0)
+        assert at_clamp.max() * sim.dt == pytest.approx(info["torque_saturation_time"])
+        assert info["torque_saturation_time"] > TORQUE_SATURATION_TOL and info["torque_limit_ratio"] == 1.0
 
 
 def test_gymnasium_and_sb3_check_env():
@@ -159,6 +165,22 @@ def test_deterministic_by_seed_and_gap_differs():
     nominal = run_episode(gym.make(ID), actions, seed=3)
     np.testing.assert_array_equal(nominal[0][0, 22:24], a[0][0, 22:24])  # same seed, same target
     assert not np.array_equal(nominal[0][1:4, :7], a[0][1:4, :7])  # another robot
+    # The gap's release variability: the ball starts elsewhere in the cup for another seed.
+    assert not np.array_equal(a[0][0, 16:19], c[0][0, 16:19])
+    assert np.abs(a[0][0, 16:19] - nominal[0][0, 16:19]).max() < 0.05
+
+
+def test_landing_noise_is_seeded_like_the_one_step_env(scripted):
+    target = (1.6, 0.5)
+    clean = run_episode(gym.make(ID), scripted, options={"target": target})[4]
+    noisy = gym.make(ID, physics={"landing_noise": 0.05})
+    first, again, other = (
+        run_episode(noisy, scripted, seed=s, options={"target": target})[4] for s in (0, 0, 1)
+    )
+    np.testing.assert_array_equal(first["landing"], again["landing"])
+    assert not np.array_equal(first["landing"], other["landing"])
+    assert first["landing"][1] != 0.5 and np.abs(first["landing"] - clean["landing"]).max() < 0.3
+    assert first["error"] == pytest.approx(np.linalg.norm(first["landing"] - target))
 
 
 def test_pickle_mid_episode():
@@ -193,7 +215,7 @@ def test_render_modes():
     env.reset(seed=0)
     before = env.render()
     for _ in range(10):
-        env.step(np.full(7, 0.5))
+        env.step(np.full(7, 0.2))
     after = env.render()
     assert before.shape == after.shape == (120, 160, 3) and before.dtype == np.uint8
     assert np.abs(after.astype(int) - before.astype(int)).sum() > 0  # the arm moved
