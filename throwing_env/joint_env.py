@@ -41,8 +41,8 @@ class TalosThrowJointEnv(gym.Env):
     ``Box(-1, 1, (7,), float32)``: the change of each arm joint's position reference in one
     period, as a fraction of the URDF velocity limit times the period (``a = 1`` moves the
     reference at the joint's velocity limit). The reference is interpolated linearly over the
-    period's physics steps and kept inside the joint ranges; the servos (same gains, force
-    limits and control delay as the one-step env) track it without the one-step env's velocity
+    period's physics steps and kept inside the joint ranges; the servos (same gains, torque
+    clamp and in-loop latency as the one-step env) track it without the one-step env's velocity
     feed-forward, which on a reference velocity that jumps every period jumps the command too. Actions outside
     [-1, 1] are clipped (``info["action_clipped"]``); NaN, inf or wrong shapes raise ``ValueError``.
 
@@ -55,9 +55,11 @@ class TalosThrowJointEnv(gym.Env):
     ## Rewards
     At the end of the episode: ``-error`` (the landing error of the one-step env: where the ball
     comes down through the target height, or reaches the floor first) or ``-4.0`` when the
-    episode is invalid (``info["valid"] = False``): a joint faster than its URDF velocity limit
-    or a servo at its URDF effort limit for more than 20 ms in a row (``velocity_limit``,
-    ``torque_limit``: the episode ends at once), a ball that landed without leaving the cup (``no_release``),
+    episode is invalid (``info["valid"] = False``): the one-step env's rule
+    (``ThrowSimulator.executed_limits``) on the motion executed so far, a joint faster than its
+    URDF velocity limit or one joint's total torque at its URDF effort limit for more than
+    0.02 s in total over the episode (``velocity_limit``, ``torque_limit``: the episode ends
+    at once), a ball that landed without leaving the cup (``no_release``),
     no landing within the time limit (``no_landing``) or a diverged simulation (``unstable``).
     Every step adds the potential-based shaping term ``shaping * (d_before - d_after)`` with
     ``d`` the ball's distance to the target in the throwing plane (the landing point at the
@@ -67,7 +69,9 @@ class TalosThrowJointEnv(gym.Env):
     ## Starting state
     As the one-step env: ``reset(seed=...)`` draws a target uniformly from the area,
     ``reset(options={"target": (d, h)})`` sets one. The arm starts at the start pose with the
-    ball resting in the cup; a zero action holds that pose. With ``execution_noise > 0``
+    ball resting in the cup (off its centre by a seeded offset with ``release_variability``, as
+    the one-step env's ``start_state``); a zero action holds that pose. ``landing_noise`` adds
+    the one-step env's seeded measurement noise to the landing. With ``execution_noise > 0``
     (reality gap) each episode draws a speed factor of the reference changes
     (``1 + noise * N(0, 1)``) and a smooth joint-reference offset (``0.1 * noise * N(0, 1)`` rad,
     a half sine over the time limit), the analogues of the one-step env's duration jitter and
@@ -82,9 +86,10 @@ class TalosThrowJointEnv(gym.Env):
     one-step env's keys: ``valid``, ``invalid_reason``, ``landing``, ``error``, ``hit``
     (error <= 0.09 m), ``released``, ``release_time``, ``release_velocity``,
     ``max_tracking_error`` (rad), ``velocity_limit_ratio`` (largest executed |qd| / URDF limit),
-    ``torque_ratio`` (largest servo demand / URDF effort limit), ``torque_saturation``
-    (fraction of physics steps with a servo at its force limit), ``ik_error`` (0: no IK) and
-    ``n_physics_steps``.
+    ``torque_limit_ratio`` (largest total joint torque / URDF effort limit, <= 1: the clamp),
+    ``torque_saturation`` (fraction of physics steps with a joint at the clamp),
+    ``torque_saturation_time`` (longest total time one joint spent there, s), ``ik_error``
+    (0: no IK) and ``n_physics_steps``.
 
     ## Arguments
     ``gym.make("throwing/TalosThrowJoint-v1", physics=None, time_limit=2.0, shaping=0.1,
@@ -202,7 +207,8 @@ class TalosThrowJointEnv(gym.Env):
         bump = np.sin(np.pi * np.clip(times / self.time_limit, 0.0, 1.0))
         q_ref = old + fraction * (new - old) + bump * self._offset
         # No velocity feed-forward (ThrowSimulator.controls adds one): a reference velocity that
-        # jumps every period would jump the servo command with it and saturate the wrist.
+        # jumps every period jumps the servo command with it (the default throw replayed with it
+        # spends 18 of the tolerated 20 ms at the torque clamp; without it, peak 0.87 x the limit).
         # The in-loop latency (control_delay) lives in the servo gains, as in the one-step env.
         ctrl = np.clip(q_ref, self._ctrl_low, self._ctrl_high)
         rows = sim._run(self._row[None, : -sim._nsens], ctrl[None])[0]
