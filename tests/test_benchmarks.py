@@ -11,6 +11,7 @@ import pytest
 
 from benchmarks.experiments import EXPERIMENTS
 from benchmarks.sweep import run_sweep
+from marks import GP_AT_BOUNDS
 
 
 def square(cell):
@@ -72,7 +73,11 @@ def EXPERIMENTS_CONFIG(name):
     return importlib.import_module(EXPERIMENTS[name]).Config.quick()
 
 
-@pytest.mark.parametrize("name", sorted(EXPERIMENTS))
+@pytest.mark.parametrize(
+    "name",
+    # throughput times a tiny database build, whose GPs end at their bounds (tests/marks.py)
+    [pytest.param(n, marks=GP_AT_BOUNDS) if n == "throughput" else n for n in sorted(EXPERIMENTS)],
+)
 def test_quick_experiments_write_results(name, tmp_path):
     from benchmarks.cli import main
 

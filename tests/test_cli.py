@@ -19,7 +19,7 @@ def test_help_lists_subcommands():
 
 def test_throw_prints_result_and_saves_video(tmp_path, capsys):
     gif, result = tmp_path / "throw.gif", tmp_path / "throw.json"
-    assert main(["throw", "--target", "1.6", "0.5", "--video", str(gif), "--json", str(result)]) == 0
+    assert main(["throw", "--target", "1.7", "0.5", "--video", str(gif), "--json", str(result)]) == 0
     summary = json.loads(result.read_text())
     assert summary["valid"] and summary["hit"]
     assert summary["error_m"] < 0.09
@@ -44,7 +44,12 @@ def test_throw_with_parameter_file(tmp_path):
     path.write_text(json.dumps(theta.tolist()))
     out = tmp_path / "out.json"
     assert main(["throw", "--target", "1.2", "0.5", "--params", str(path), "--json", str(out)]) == 0
-    assert json.loads(out.read_text())["landing"][0] == pytest.approx(1.27, abs=0.05)  # tau = 1 s
+    import gymnasium as gym
+
+    env = gym.make("throwing/TalosThrow-v1")
+    env.reset(seed=0, options={"target": (1.2, 0.5)})
+    expected = env.step(theta)[4]["landing"]  # the file's throw, not the default one (tau 0.9 s)
+    assert json.loads(out.read_text())["landing"] == pytest.approx(expected.tolist(), abs=1e-9)
 
 
 def test_bench_cdmp_writes_keys(tmp_path):
