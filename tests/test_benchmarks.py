@@ -8,10 +8,10 @@ import subprocess
 
 import numpy as np
 import pytest
+from marks import GP_AT_BOUNDS
 
 from benchmarks.experiments import EXPERIMENTS
 from benchmarks.sweep import run_sweep
-from marks import GP_AT_BOUNDS
 
 
 def square(cell):
