@@ -6,17 +6,22 @@ a minimum-jerk path from the layout's fixed start to its fixed goal through its 
 via-points (a quintic spline, C4 at the via-points, at rest at both ends, which is the
 minimum-jerk path through them), fitted as a CDMP with :meth:`PlanarThrowLayout.fit`:
 
-- ``arc``: a high overhead arc (the hand rises to z = 0.90 m at 45 % of the swing, the
-  spoon already turned to 142 deg);
+- ``arc``: a high overhead arc (the hand rises to z = 0.85 m at half the swing, the spoon
+  already turned to 138 deg);
 - ``push``: a flat push (the hand stays low, z = 0.72 m, the spoon held back at 116 deg);
 - ``flick``: a late wrist flick (the hand leads, x = 0.15 m at 60 % of the swing, and the
   spoon turns the rest of the way at the end);
-- ``windup``: a wind-up that first moves back behind the start (x = -0.24 m at 20 % of the
+- ``windup``: a wind-up that first moves back behind the start (x = -0.22 m at 20 % of the
   swing) and then swings through.
 
 The arm's reach in the plane is narrow (x, z and rot_y are coupled by the other three task
-coordinates being held) and the wrist's velocity limit is low: these via-points were chosen
-among those that pinocchio's IK reaches and that throw within the velocity limits.
+coordinates being held) and the torque-true arm (effort limits, rotor armature) and the
+wrist's velocity limit forbid fast swings: these via-points and ``tau`` ranges were chosen on
+``TalosThrow-v1`` among those that pinocchio's IK reaches and that throw within the limits
+(a higher arc fails ``torque_limit``, a deeper wind-up the IK, shorter ``tau`` the velocity
+limit). Valid candidates, seed 0, the first 1,344 (those of the shipped D_AE): arc 79 %
+(landing 0.82-1.62 m), push 63 % (0.89-1.91 m), flick 90 % (0.89-1.98 m), windup 46 %
+(0.96-1.83 m); 69 % in all.
 
 Candidate ``i`` of seed ``s`` is a pure function of ``(s, i)``: a style (drawn uniformly), a
 *lift* ``u`` in [0, 1] that raises the via-points and turns the spoon less there (a steeper
