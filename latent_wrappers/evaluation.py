@@ -31,7 +31,8 @@ def error_stats(errors: np.ndarray) -> dict[str, float | int]:
     errors = np.asarray(errors, dtype=float)
     return {
         "median_error_m": float(np.median(errors)),
-        "p90_error_m": float(np.percentile(errors, 90)),
+        # "higher": the next error up, not an interpolation (inf - inf among invalid throws is NaN)
+        "p90_error_m": float(np.percentile(errors, 90, method="higher")),
         "hit_rate": float(np.mean(errors <= HIT_RADIUS)),
         "n_throws": int(len(errors)),
         "n_invalid": int(np.sum(~np.isfinite(errors))),

@@ -91,15 +91,26 @@ def test_same_seed_and_action_give_identical_info(env_id):
 
 
 def test_reality_gap_lands_elsewhere_and_is_noisy(default_throw):
-    nominal, gap = gym.make(IDS[0]), gym.make(IDS[1])
-    landings = []
-    for env in (nominal, gap):
-        env.reset(seed=0, options={"target": (1.6, 0.5)})
-        landings.append(env.step(default_throw)[4]["landing"])
-    assert abs(landings[1][0] - landings[0][0]) > 0.03  # the gap matters
-    gap.reset(seed=1, options={"target": (1.6, 0.5)})
-    again = gap.step(default_throw)[4]["landing"]
-    assert 0 < abs(again[0] - landings[1][0]) < 0.1  # seeded throw-to-throw noise, small
+    """The gap's systematic part (its noise switched off) moves throws of several speeds by
+    centimetres; its noise makes seeded throws of the same parameters differ a little."""
+    quiet = {"execution_noise": 0.0, "release_variability": 0.0, "landing_noise": 0.0}
+    nominal, gap = gym.make(IDS[0]), gym.make(IDS[1], physics=quiet)
+    for tau in (0.95, 1.1, 1.3):
+        theta = np.array(default_throw, copy=True)
+        theta[75] = tau
+        landings = []
+        for env in (nominal, gap):
+            env.reset(seed=0, options={"target": (1.4, 0.5)})
+            info = env.step(theta)[4]
+            assert info["valid"], info["invalid_reason"]
+            landings.append(info["landing"])
+        assert np.linalg.norm(landings[1] - landings[0]) > 0.02, tau  # the gap matters
+    noisy = gym.make(IDS[1])
+    throws = []
+    for seed in (0, 1):
+        noisy.reset(seed=seed, options={"target": (1.6, 0.5)})
+        throws.append(noisy.step(default_throw)[4]["landing"])
+    assert 0 < np.linalg.norm(throws[1] - throws[0]) < 0.2  # seeded throw-to-throw noise, small
 
 
 def test_physics_overrides():

@@ -136,10 +136,11 @@ REALITY_GAP = dataclasses.replace(
     spoon_damping=0.2,
     friction=0.8,
     control_delay=0.02,  # 20 ms latency inside the servo loop: less effective damping
-    execution_noise=0.04,  # 4 % duration jitter, ~4 mrad reference wobble, per throw
+    execution_noise=0.02,  # 2 % duration jitter, ~2 mrad reference wobble, per throw
     release_variability=0.008,  # the ball sits up to ~8 mm off the cup centre, per throw
-    landing_noise=0.04,  # a camera that measures the landing within ~4 cm (1 sigma per axis)
+    landing_noise=0.02,  # a camera that measures the landing within ~2 cm (1 sigma per axis)
     base_compliance=5e-4,  # the stance sways: 2000 Nm/rad about the ankles
-    # Calibrated (with rotor_armature_scale = 0, see docs/environment.md) so that the "real" GPR
-    # built from D_r on this gap hits 48 % of a 5 x 5 grid on its first throw.
+    # Noise levels chosen on the v1 robot between two measured failures (docs/environment.md):
+    # at 4 % / 4 cm the "real" GPR from 25 noisy D_r throws was worse on this gap than the
+    # nominal GPR (13 vs 8 cm median); at 1 % / 1.5 cm it hit 75 % of the targets at once.
 )
