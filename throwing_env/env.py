@@ -13,6 +13,7 @@ from gymnasium import spaces
 from throwing_env.cdmp import CDMP
 from throwing_env.layout import DEFAULT_LAYOUT, minimum_jerk_demo
 from throwing_env.physics import NOMINAL, REALITY_GAP, PhysicsParams
+from throwing_env.physics import resolve as resolve_physics
 from throwing_env.throw import ThrowSimulator
 
 #: Reward of a throw that could not be executed (IK failure, limits, instability) or never landed.
@@ -211,12 +212,7 @@ class TalosThrowEnv(gym.Env):
             raise ValueError(
                 f"render_mode must be one of {self.metadata['render_modes']}, got {render_mode!r}"
             )
-        if isinstance(physics, PhysicsParams):
-            self.physics = physics
-        elif physics is None or isinstance(physics, dict):
-            self.physics = base_physics.replace(physics)
-        else:
-            raise ValueError(f"physics must be a dict of overrides or a PhysicsParams, got {type(physics)}")
+        self.physics = resolve_physics(physics, base_physics)
         self._init_kwargs = dict(
             physics=self.physics,
             render_mode=render_mode,

@@ -17,6 +17,7 @@ from gymnasium import spaces
 from throwing_env.env import INVALID_PENALTY, TARGET_AREA
 from throwing_env.layout import DEFAULT_LAYOUT
 from throwing_env.physics import NOMINAL, REALITY_GAP, PhysicsParams
+from throwing_env.physics import resolve as resolve_physics
 from throwing_env.throw import HIT_RADIUS, RELEASE_DISTANCE, VELOCITY_LIMITS, ThrowSimulator
 
 #: One env step: the policy sets new joint references every CONTROL_PERIOD s (rounded to physics steps).
@@ -117,12 +118,7 @@ class TalosThrowJointEnv(gym.Env):
             raise ValueError(
                 f"render_mode must be one of {self.metadata['render_modes']}, got {render_mode!r}"
             )
-        if isinstance(physics, PhysicsParams):
-            self.physics = physics
-        elif physics is None or isinstance(physics, dict):
-            self.physics = base_physics.replace(physics)
-        else:
-            raise ValueError(f"physics must be a dict of overrides or a PhysicsParams, got {type(physics)}")
+        self.physics = resolve_physics(physics, base_physics)
         if not (isinstance(time_limit, int | float) and 0 < time_limit < float("inf")):
             raise ValueError(f"time_limit must be a positive number of seconds, got {time_limit!r}")
         if not (isinstance(shaping, int | float) and 0 <= shaping < float("inf")):

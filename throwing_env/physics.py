@@ -123,6 +123,15 @@ class PhysicsParams:
         return dataclasses.asdict(self)
 
 
+def resolve(physics: PhysicsParams | dict[str, Any] | None, base: PhysicsParams) -> PhysicsParams:
+    """An env's ``physics=`` argument: a ``PhysicsParams`` as it is, or overrides of ``base``."""
+    if isinstance(physics, PhysicsParams):
+        return physics
+    if physics is None or isinstance(physics, dict):
+        return base.replace(physics)
+    raise ValueError(f"physics must be a dict of overrides or a PhysicsParams, got {type(physics)}")
+
+
 NOMINAL = PhysicsParams()
 
 #: The stand-in for the paper's real robot: a fixed set of differences from NOMINAL, plus
