@@ -195,6 +195,7 @@ def test_styles_are_distinct_and_deterministic():
     assert np.mean(nearest == a[2]) >= 0.8  # most throws are nearer their own style (85 % measured)
 
 
+@gp_at_bounds  # noise-free synthetic throws: the GP's noise level ends at its bound
 def test_styled_gpr_does_not_average_styles(tmp_path):
     rng = np.random.default_rng(5)
     q = rng.uniform(TARGET_AREA.low, TARGET_AREA.high, (80, 2))
