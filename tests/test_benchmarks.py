@@ -150,8 +150,7 @@ def test_ray_backend_against_a_local_head(tmp_path, monkeypatch):
 
 
 def test_bench_gap_writes_one_entry_per_component(tmp_path):
-    """``bench gap`` on a 2 x 2 grid. It runs without rotor armature (applied to both sides):
-    with the SRDF's armature no shipped GPR throw is valid (docs/environment.md)."""
+    """``bench gap`` on a 3 x 3 grid with the shipped GPRs on the v1 robot."""
     from benchmarks.gap import components
     from throwing_env.physics import NOMINAL, REALITY_GAP
 
@@ -163,8 +162,6 @@ def test_bench_gap_writes_one_entry_per_component(tmp_path):
             "gap",
             "--grid",
             "3",
-            "--physics",
-            "rotor_armature_scale=0",
             "--json",
             str(out),
         ],
