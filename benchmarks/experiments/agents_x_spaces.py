@@ -188,21 +188,21 @@ def run(config: Config, out: Path, backend: str = "local", workers: int | None =
     for agent in config.agents:
         if agents.is_episodic(agent):
             runs = episodic_protocol(
-                NAME,
-                agent,
-                spaces,
-                FIRST,
-                targets(config.seed, 3, config.n_targets),
-                config.n_seeds,
-                targets(config.seed, 4, config.tune_targets),
-                config.tune_trials,
-                config.budget,
-                config.scale_data,
-                out,
-                backend,
-                workers,
-                progress,
-                config.seed,
+                name=NAME,
+                agent=agent,
+                spaces=spaces,
+                first=FIRST,
+                eval_targets=targets(config.seed, 3, config.n_targets),
+                n_seeds=config.n_seeds,
+                tune_targets=targets(config.seed, 4, config.tune_targets),
+                tune_trials=config.tune_trials,
+                budget=config.budget,
+                scale_data=config.scale_data,
+                out=out,
+                backend=backend,
+                workers=workers,
+                progress=progress,
+                seed=config.seed,
             )
             pairs = [(s, config.spaces[0]) for s in config.spaces[1:]] or [(config.spaces[0],) * 2]
             summary = protocol_summary(runs, config.budget, pairs)
