@@ -131,8 +131,10 @@ def _run(args: argparse.Namespace) -> int:
     )
     if not episodic:
         ev = history.extra["evaluation"]
+        error = ev["target_error_m"]
+        at_target = "no valid landing" if error is None else f"error {error:.3f} m"
         print(
-            f"trained policy: error {ev['target_error_m']} m at the target, "
+            f"trained policy: {at_target} at the target, "
             f"hit rate {ev['grid_hit_rate']:.2f} on a {len(ev['grid_targets'])}-target grid"
         )
     if args.json:
