@@ -110,7 +110,7 @@ def test_reality_gap_lands_elsewhere_and_is_noisy(default_throw):
     for seed in (0, 1):
         noisy.reset(seed=seed, options={"target": (1.6, 0.5)})
         throws.append(noisy.step(default_throw)[4]["landing"])
-    assert 0 < np.linalg.norm(throws[1] - throws[0]) < 0.2  # seeded throw-to-throw noise, small
+    assert 0 < np.linalg.norm(throws[1] - throws[0]) < 0.1  # seeded throw-to-throw noise, small
 
 
 def test_physics_overrides():

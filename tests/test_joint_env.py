@@ -6,31 +6,14 @@ import gymnasium as gym
 import numpy as np
 import pytest
 from gymnasium.utils.env_checker import check_env
+from test_env import INFO_KEYS
 
 import throwing_env  # noqa: F401
 from throwing_env.env import INVALID_PENALTY
 from throwing_env.throw import TORQUE_SATURATION_TOL, VELOCITY_LIMITS
 
 ID, GAP_ID = "throwing/TalosThrowJoint-v1", "throwing/TalosThrowJointRealityGap-v1"
-LANDING_KEYS = {
-    "valid",
-    "invalid_reason",
-    "landing",
-    "error",
-    "hit",
-    "released",
-    "release_time",
-    "release_velocity",
-    "max_tracking_error",
-    "velocity_limit_ratio",
-    "torque_limit_ratio",
-    "torque_saturation",
-    "torque_saturation_time",
-    "ik_error",
-    "n_physics_steps",
-    "action_clipped",
-    "target",
-}
+LANDING_KEYS = INFO_KEYS | {"n_physics_steps"}  # the base env's info keys (tests/test_env.py)
 
 
 @pytest.fixture(scope="module")
@@ -80,7 +63,7 @@ def test_scripted_default_throw_lands_like_the_one_step_env(scripted, default_th
     env = gym.make(ID, shaping=0.0)
     _, total, terminated, truncated, info, steps = run_episode(env, scripted, options={"target": target})
     assert terminated and not truncated
-    assert LANDING_KEYS <= set(info)
+    assert set(reference) <= set(info)  # every key the one-step env reports
     assert info["valid"] and info["released"], info["invalid_reason"]
     assert info["landing"][1] == pytest.approx(0.5)
     assert info["error"] == pytest.approx(np.linalg.norm(info["landing"] - target))

@@ -1,4 +1,5 @@
-"""``talos-throw bench NAME``: speed benchmarks and (later) the paper's experiments."""
+"""``talos-throw bench NAME``: speed, reachability and reality-gap benchmarks, and the paper's
+experiments."""
 
 from __future__ import annotations
 

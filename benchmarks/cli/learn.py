@@ -101,9 +101,9 @@ def _run(args: argparse.Namespace) -> int:
 
     initial = initial_action(env, target, args.init, args.env) if episodic else None
     # The benchmarks' exploration rule: the data's spread in this space's coordinates.
-    # (A step-based env has no throw database in its coordinates: SB3's own noise explores.)
-    scale_data = None if step_based else args.scale_data or ("D_s" if args.env == GAP_ENV else "D_AE")
-    scale = None if step_based else exploration_scale(env, scale_data)
+    # (Episodic agents only: SB3 explores with its policy's own noise.)
+    scale_data = (args.scale_data or ("D_s" if args.env == GAP_ENV else "D_AE")) if episodic else None
+    scale = exploration_scale(env, scale_data) if episodic else None
     history = run_agent(agent, run_env, budget, args.seed, target, initial, scale, progress)
     bar.close()
     result = {

@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from benchmarks.experiments.common import finite, write_csv
+from benchmarks.experiments.common import write_csv, write_summary
 from benchmarks.sweep import run_sweep
 
 NAME = "ae-grid"
@@ -120,10 +120,7 @@ def run(config: Config, out: Path, backend: str = "local", workers: int | None =
     }
     write_csv(out / f"{NAME}.csv", rows)
     _plot(out / f"{NAME}.png", grid, config)
-    from throwing_env.io import write_json_atomic
-
-    write_json_atomic(out / f"{NAME}.json", finite(summary))
-    return finite(summary)
+    return write_summary(out, NAME, summary)
 
 
 def _at(grid, config: Config, L: int, n: int):

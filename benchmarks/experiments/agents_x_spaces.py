@@ -25,12 +25,12 @@ import numpy as np
 
 from benchmarks.experiments.common import (
     episodic_protocol,
-    finite,
     protocol_rows,
     protocol_summary,
     targets,
     wilson_ci,
     write_csv,
+    write_summary,
 )
 from benchmarks.spaces import SPACES, STEP_SPACES
 from benchmarks.sweep import run_sweep
@@ -254,7 +254,4 @@ def run(config: Config, out: Path, backend: str = "local", workers: int | None =
 
     tuned = {f"{a}/{s}": e["tuned"] for a in config.agents for s, e in table[a].items() if s != "tests"}
     plot_sensitivity(out / f"{NAME}-tuning.png", tuned, config.budget, NAME)
-    from throwing_env.io import write_json_atomic
-
-    write_json_atomic(out / f"{NAME}.json", finite(summary))
-    return finite(summary)
+    return write_summary(out, NAME, summary)

@@ -43,6 +43,15 @@ def write_csv(path: str | os.PathLike, rows: list[dict[str, Any]]) -> Path:
     return Path(path)
 
 
+def write_summary(out: Path, name: str, summary: dict[str, Any]) -> dict[str, Any]:
+    """Write ``out/name.json`` (atomically, non-finite numbers as ``None``) and return it."""
+    from throwing_env.io import write_json_atomic
+
+    result = finite(summary)
+    write_json_atomic(out / f"{name}.json", result)
+    return result
+
+
 def finite(x):
     """JSON-safe: inf/nan become None, numpy scalars plain floats."""
     if isinstance(x, dict):

@@ -22,7 +22,6 @@ import numpy as np
 from benchmarks.experiments.common import (
     best_so_far,
     episodic_protocol,
-    finite,
     make_run_cells,
     protocol_rows,
     protocol_summary,
@@ -30,6 +29,7 @@ from benchmarks.experiments.common import (
     space_base,
     targets,
     write_csv,
+    write_summary,
 )
 
 NAME = "latent-vs-cdmp"
@@ -128,10 +128,7 @@ def run(config: Config, out: Path, backend: str = "local", workers: int | None =
 
     plot_sensitivity(out / f"{NAME}-tuning.png", summary["tuned"], config.budget, f"{NAME}: {config.agent}")
     summary["wall_time_s"] = time.perf_counter() - start
-    from throwing_env.io import write_json_atomic
-
-    write_json_atomic(out / f"{NAME}.json", finite(summary))
-    return finite(summary)
+    return write_summary(out, NAME, summary)
 
 
 def _plot(path: Path, by_space: dict[str, list[dict]], budget: int, p_value: float | None = None) -> None:

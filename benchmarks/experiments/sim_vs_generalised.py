@@ -20,7 +20,6 @@ import numpy as np
 
 from benchmarks.experiments.common import (
     episodic_protocol,
-    finite,
     iterations,
     make_run_cells,
     protocol_rows,
@@ -29,6 +28,7 @@ from benchmarks.experiments.common import (
     space_base,
     targets,
     write_csv,
+    write_summary,
 )
 from benchmarks.sweep import run_sweep
 
@@ -137,10 +137,7 @@ def run(config: Config, out: Path, backend: str = "local", workers: int | None =
 
     plot_sensitivity(out / f"{NAME}-tuning.png", summary["tuned"], config.budget, f"{NAME}: {config.agent}")
     summary["wall_time_s"] = time.perf_counter() - start
-    from throwing_env.io import write_json_atomic
-
-    write_json_atomic(out / f"{NAME}.json", finite(summary))
-    return finite(summary)
+    return write_summary(out, NAME, summary)
 
 
 def _plot(path: Path, a: np.ndarray, b: np.ndarray, budget: int, p_value: float | None = None) -> None:
