@@ -10,7 +10,8 @@ from throwing_env.env import action_bounds, default_throw
 from throwing_env.kinematics import ArmChain, ArmIK, log3, solve_many
 from throwing_env.layout import DEFAULT_LAYOUT
 from throwing_env.physics import NOMINAL
-from throwing_env.throw import ThrowSimulator, _knots, clamped_spline
+from throwing_env.spline import clamped_spline, knot_indices
+from throwing_env.throw import ThrowSimulator
 
 
 @pytest.fixture(scope="module")
@@ -46,7 +47,7 @@ def test_chain_matches_pinocchio():
 
 def test_batched_ik_rows_are_independent_and_converge(sim):
     path = DEFAULT_LAYOUT.integrate_path(sim.dmp, default_throw().astype(float), 0.002, 1.05)
-    poses = path[_knots(len(path))]
+    poses = path[knot_indices(len(path))]
     position, rotation = sim._knot_frame(poses)
     q0 = sim._predict(poses)
     q, pe, oe = solve_many(sim.ik, sim.chain, position, rotation, q0)
@@ -59,7 +60,7 @@ def test_batched_ik_rows_are_independent_and_converge(sim):
 
 def test_spline_matches_scipy():
     for n in (401, 526, 876):
-        knots = _knots(n)
+        knots = knot_indices(n)
         values = np.random.default_rng(n).normal(size=(len(knots), 7))
         t = np.arange(n) * 0.002
         ref = CubicSpline(t[knots], values, axis=0, bc_type="clamped")

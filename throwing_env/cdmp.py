@@ -43,6 +43,8 @@ WidthRule = Literal["gaussian", "paper"]
 _MAX_LFILTER_GROUPS = 8
 #: Elements per temporary array when working a few primitives at a time (2 MB of float64).
 _CHUNK_ELEMENTS = 1 << 18
+#: ``exp`` of the basis functions' exponent floor (see ``CDMP._scaled_rbf``).
+_EXP_FLOOR = float(np.exp(-60.0))
 _UNIT_TOL = 1e-6
 
 
@@ -257,15 +259,16 @@ class CDMP:
         ``t = tau``) all may be tiny, so there the exponents are shifted to a maximum of 0.
         Then the exponent is floored at -60: the dropped ``exp(-60)`` ~ 1e-26 is far below
         float64 precision next to the largest term, and the floor spares ``exp`` its very
-        slow underflow to denormals. The exponent is expanded to ``[x^2, x, 1] @ C``, one
-        matrix product.
+        slow underflow to denormals (and, as a constant, two thirds of the ``exp`` calls).
+        The exponent is expanded to ``[x^2, x, 1] @ C``, one matrix product.
         """
         arg = np.stack([x * x, x, np.ones_like(x)], axis=-1) @ self._exponent
         late = x < self.centres[-1]
         if np.any(late):
             arg[late] -= arg[late].max(axis=-1, keepdims=True)
-        np.maximum(arg, -60.0, out=arg)
-        return np.exp(arg, out=arg)
+        # Only about a third of the terms are above the floor: exp those, the rest are exp(-60).
+        out = np.full_like(arg, _EXP_FLOOR)
+        return np.exp(arg, out=out, where=arg > -60.0)
 
     def basis(self, phase: np.ndarray) -> np.ndarray:
         """Forcing-term regressors ``x Psi_i(x) / sum_j Psi_j(x)``, shape ``(..., N)``."""
@@ -461,17 +464,13 @@ class CDMP:
         :func:`scipy.signal.lfilter` call per distinct ``h`` runs it in C. Batches with many
         distinct ``h`` step the same equations in one vectorised loop instead.
         """
-        from scipy.signal import lfilter  # here, not at import: scipy.signal takes ~0.4 s to import
-
         a, b = self.config.alpha_z, self.config.beta_z
         y = np.empty_like(forcing)
         groups = np.unique(ratio)
         if len(groups) <= _MAX_LFILTER_GROUPS:
             for h in groups:
                 rows = np.flatnonzero(ratio == h)
-                u = forcing[rows] - a * b * offset[rows][:, None, :]
-                den = [1.0, -(2.0 - a * h - a * b * h * h), 1.0 - a * h]
-                y[rows] = lfilter([0.0, h * h], den, u, axis=1) + offset[rows][:, None, :]
+                y[rows] = self.linear_path(offset[rows][:, None, :], forcing[rows], float(h), axis=1)
         else:  # many distinct durations: one time loop for the whole batch, in place
             h = ratio[:, None]
             c_z, c_y = 1.0 - a * h, -a * b * h
@@ -486,6 +485,15 @@ class CDMP:
                 np.multiply(h, z_k, out=tmp)
                 y_k += tmp
         return y
+
+    def linear_path(self, offset: np.ndarray, forcing: np.ndarray, ratio: float, axis: int = 0) -> np.ndarray:
+        """:meth:`_linear_rollout` of primitives that share one ``ratio = dt / tau``: ``offset``
+        broadcast against ``forcing``, time along ``axis``; one ``lfilter`` call."""
+        from scipy.signal import lfilter  # here, not at import: scipy.signal takes ~0.4 s to import
+
+        a, b, h = self.config.alpha_z, self.config.beta_z, ratio
+        den = [1.0, -(2.0 - a * h - a * b * h * h), 1.0 - a * h]
+        return lfilter([0.0, h * h], den, forcing - a * b * offset, axis=axis) + offset
 
     def _orientation_rollout(
         self, q0: np.ndarray, goal: np.ndarray, forcing: np.ndarray, ratio: np.ndarray

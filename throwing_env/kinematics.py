@@ -154,6 +154,13 @@ class ArmChain:
         """Hand position ``(K, 3)`` and rotation ``(K, 3, 3)`` in ``base_link`` for ``q``
         ``(K, 7)``; with ``jacobian=True`` also the ``(K, 6, 7)`` Jacobian (LOCAL_WORLD_ALIGNED:
         linear rows first, then angular). Joint-major arrays: one ``(K, 4, 4)`` product per joint."""
+        frames, hand_pos, hand_rot = self.frames(q)
+        if not jacobian:
+            return hand_pos, hand_rot
+        return hand_pos, hand_rot, self.jacobian(frames, hand_pos)
+
+    def frames(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The joints' frames ``(7, K, 4, 4)`` and the hand position and rotation of ``q``."""
         q = np.asarray(q, dtype=float)
         n, k = len(self.axis_index), len(q)
         trig = np.empty((n, k, 3))
@@ -161,23 +168,24 @@ class ArmChain:
         trig[..., 1] = np.cos(q).T
         trig[..., 2] = np.sin(q).T
         local = (trig @ self._affine).reshape(n, k, 4, 4)
-        frames = [local[0]]
+        frames = np.empty_like(local)
+        frames[0] = local[0]
         for j in range(1, n):
-            frames.append(frames[-1] @ local[j])
+            np.matmul(frames[j - 1], local[j], out=frames[j])
         hand = frames[-1] @ self.hand
-        hand_pos, hand_rot = hand[:, :3, 3], hand[:, :3, :3]
-        if not jacobian:
-            return hand_pos, hand_rot
-        stacked = np.stack(frames)  # (7, K, 4, 4)
-        axes = stacked[np.arange(n), :, :3, self.axis_index]  # (7, K, 3)
-        r = hand_pos - stacked[:, :, :3, 3]  # from each joint origin to the hand
+        return frames, hand[:, :3, 3], hand[:, :3, :3]
+
+    def jacobian(self, frames: np.ndarray, hand_pos: np.ndarray) -> np.ndarray:
+        """The hand Jacobian ``(K, 6, 7)`` from :meth:`frames` (any subset of its rows)."""
+        n, k = frames.shape[:2]
+        axes = frames[np.arange(n), :, :3, self.axis_index]  # (7, K, 3)
+        r = hand_pos - frames[:, :, :3, 3]  # from each joint origin to the hand
         out = np.empty((n, k, 6))
         out[..., 0] = axes[..., 1] * r[..., 2] - axes[..., 2] * r[..., 1]  # axis x r
         out[..., 1] = axes[..., 2] * r[..., 0] - axes[..., 0] * r[..., 2]
         out[..., 2] = axes[..., 0] * r[..., 1] - axes[..., 1] * r[..., 0]
         out[..., 3:] = axes
-        jac = out.transpose(1, 2, 0)
-        return hand_pos, hand_rot, jac
+        return out.transpose(1, 2, 0)
 
 
 def log3(rotation: np.ndarray) -> np.ndarray:
@@ -213,23 +221,26 @@ def solve_many(
     q = np.clip(np.asarray(q0, dtype=float), ik.lower, ik.upper)
     n = len(q)
     pe, oe = np.empty(n), np.empty(n)
-    active = np.arange(n)
+    # The rows still iterating, with their targets and q (subsets taken only when rows stop).
+    active, qa, pos, rot = np.arange(n), q.copy(), position, rotation
     eye = ik.damping * np.eye(6)
     for it in range(max_iters + 1):
-        qa = q[active]
-        # The first step needs every Jacobian; after it most poses have converged, so the
-        # Jacobian is computed only for those that step again (same arithmetic either way).
-        p, r, *jac = chain.forward(qa, jacobian=it == 0)
-        err = np.concatenate([position[active] - p, log3(rotation[active] @ np.swapaxes(r, -1, -2))], axis=-1)
-        pe[active] = np.linalg.norm(err[:, :3], axis=-1)
-        oe[active] = np.linalg.norm(err[:, 3:], axis=-1)
-        todo = (pe[active] >= tol) | (oe[active] >= tol)
+        frames, p, r = chain.frames(qa)
+        err = np.empty((len(active), 6))
+        err[:, :3] = pos - p
+        err[:, 3:] = log3(rot @ np.swapaxes(r, -1, -2))
+        pe_a, oe_a = np.linalg.norm(err[:, :3], axis=-1), np.linalg.norm(err[:, 3:], axis=-1)
+        pe[active], oe[active] = pe_a, oe_a
+        todo = (pe_a >= tol) | (oe_a >= tol)
         if it == max_iters or not todo.any():
             break
-        active, qa, err = active[todo], qa[todo], err[todo]
-        jac = jac[0][todo] if jac else chain.forward(qa, jacobian=True)[2]
+        if not todo.all():  # only the poses that step again need a Jacobian
+            active, qa, pos, rot, err = active[todo], qa[todo], pos[todo], rot[todo], err[todo]
+            frames, p = frames[:, todo], p[todo]
+        jac = chain.jacobian(frames, p)
         pull = ik.null_gain * ik.pull_scale * (ik.mid - qa)
         jwt = np.swapaxes(jac * ik.inv_weight, -1, -2)  # (J W^-1)^T, as in ArmIK.step
         x = np.linalg.solve(jac @ jwt + eye, (err - (jac @ pull[..., None])[..., 0])[..., None])
-        q[active] = np.clip(qa + pull + (jwt @ x)[..., 0], ik.lower, ik.upper)
+        qa = np.clip(qa + pull + (jwt @ x)[..., 0], ik.lower, ik.upper)
+        q[active] = qa
     return q, pe, oe

@@ -10,6 +10,7 @@ weights of y, rot_x and rot_z to zero and start and goal to the layout's poses.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -191,15 +192,20 @@ class PlanarThrowLayout:
         steps = int(np.floor(duration / dt + 1e-9)) + 1
         ratio = dt / tau
         phase = np.exp(-dmp.config.alpha_x * ratio * np.arange(steps))
-        weights = np.stack([theta[self.w_x], theta[self.w_z], theta[self.w_rot_y]], axis=-1)
-        offset = np.array(
-            [self.start.x - self.goal.x, self.start.z - self.goal.z, self.start.rot_y - self.goal.rot_y]
-        )
         psi = dmp._scaled_rbf(phase)  # (T, N), one 2-D product below (a batched one is slower)
-        forcing = (psi @ weights) * (phase / psi.sum(axis=-1))[:, None]
-        y = dmp._linear_rollout(offset[None], forcing[None], np.array([ratio]))[0]
-        y += (self.goal.x, self.goal.z, self.goal.rot_y)
-        return y
+        # One product gives the weighted sums of the three channels and the normaliser.
+        weights = np.ones((self.n_basis, 4))
+        weights[:, :3] = theta[: 3 * self.n_basis].reshape(3, self.n_basis).T
+        sums = psi @ weights
+        forcing = sums[:, :3] * (phase / sums[:, 3])[:, None]
+        offset, goal = self._offset_goal
+        return dmp.linear_path(offset, forcing, ratio) + goal
+
+    @functools.cached_property
+    def _offset_goal(self) -> tuple[np.ndarray, np.ndarray]:
+        """``start - goal`` and ``goal`` as ``(x, z, rot_y)`` arrays."""
+        goal = np.array([self.goal.x, self.goal.z, self.goal.rot_y])
+        return np.array([self.start.x, self.start.z, self.start.rot_y]) - goal, goal
 
 
 def minimum_jerk_demo(

@@ -18,12 +18,10 @@ from throwing_env.kinematics import ArmChain, ArmIK, solve_many
 from throwing_env.layout import DEFAULT_LAYOUT, PlanarThrowLayout
 from throwing_env.physics import NOMINAL, PhysicsParams
 from throwing_env.robot import ARM_JOINTS, CUP_INNER, compile_model
+from throwing_env.spline import clamped_spline, knot_indices
 
 #: The trajectory keeps running this long after tau while the primitive settles on its goal (s).
 SETTLE_TIME = 0.25
-#: Joint references come from IK at every this many control samples, cubic-spline interpolated
-#: (10: the hand stays within 0.4 mm / 0.02 deg of the CDMP between knots; 16 reached 2.2 mm).
-IK_STRIDE = 10
 #: A throw whose IK misses a knot by more than this is invalid (m, rad).
 IK_POSITION_TOL, IK_ORIENTATION_TOL = 1e-3, 1e-2
 #: The ball counts as released once it is this far from the cup's rest point and stays out (m).
@@ -138,7 +136,7 @@ def ik_predictor(layout: PlanarThrowLayout = DEFAULT_LAYOUT):
         theta = centre + rng.uniform(-half, half)
         theta[layout.tau] = rng.uniform(0.55, 1.5)
         path = layout.integrate_path(dmp, theta, 0.002, theta[layout.tau] + SETTLE_TIME)
-        poses.append(path[_knots(len(path))])
+        poses.append(path[knot_indices(len(path))])
     poses = np.concatenate(poses)
     position, rotation = frame(poses)
     start = np.repeat(start_configuration(layout)[None], len(poses), axis=0)
@@ -250,7 +248,7 @@ class ThrowSimulator:
                 theta = theta.copy()
                 theta[layout.tau] = tau
             path = layout.integrate_path(self.dmp, theta, dt, tau + SETTLE_TIME)
-            k = _knots(len(path))
+            k = knot_indices(len(path))
             paths.append(path)
             knots.append(k)
             poses.append(path[k])
@@ -524,58 +522,6 @@ class ThrowSimulator:
             n_physics_steps=len(states),
             trajectory=trajectory,
         )
-
-
-def _knots(n: int) -> np.ndarray:
-    """Indices of the IK knots among ``n`` control samples (about every ``IK_STRIDE``-th)."""
-    return np.unique(np.round(np.linspace(0, n - 1, int(np.ceil((n - 1) / IK_STRIDE)) + 1)).astype(int))
-
-
-@functools.lru_cache(maxsize=256)
-def _spline_basis(n: int, dt: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """The clamped cubic spline through the knots of ``n`` samples, as small linear maps:
-    knot slopes from knot values ``(K, K)``, each sample's interval ``(n,)``, and its Hermite
-    weights of the interval's end values and slopes for value and derivative ``(n, 4)``. The
-    same spline as ``scipy.interpolate.CubicSpline(..., bc_type="clamped")`` (tested),
-    without its per-call overhead; a few kB per ``n``."""
-    k = _knots(n)
-    t = k * dt
-    h = np.diff(t)
-    m = len(k)
-    # Knot slopes s: continuous second derivative at the inner knots, s = 0 at both ends.
-    a, rhs = np.zeros((m, m)), np.zeros((m, m))
-    a[0, 0] = a[-1, -1] = 1.0
-    j = np.arange(1, m - 1)
-    hl, hr = h[j - 1], h[j]
-    a[j, j - 1], a[j, j], a[j, j + 1] = 1 / hl, 2 / hl + 2 / hr, 1 / hr
-    rhs[j, j - 1], rhs[j, j], rhs[j, j + 1] = -3 / hl**2, 3 / hl**2 - 3 / hr**2, 3 / hr**2
-    slopes = np.linalg.solve(a, rhs)
-    times = np.arange(n) * dt
-    seg = np.clip(np.searchsorted(t, times, side="right") - 1, 0, m - 2)
-    hs = h[seg]
-    u = (times - t[seg]) / hs
-    u2, u3 = u * u, u * u * u
-    value = np.stack([2 * u3 - 3 * u2 + 1, (u3 - 2 * u2 + u) * hs, -2 * u3 + 3 * u2, (u3 - u2) * hs], 1)
-    deriv = np.stack([(6 * u2 - 6 * u) / hs, 3 * u2 - 4 * u + 1, (6 * u - 6 * u2) / hs, 3 * u2 - 2 * u], 1)
-    return slopes, seg, value, deriv
-
-
-def clamped_spline(n: int, dt: float, q_knots: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Values and derivatives ``(n, D)`` at ``n`` samples of the clamped cubic spline through
-    ``q_knots`` ``(K, D)`` at the knots of :func:`_knots`."""
-    slopes, seg, value, deriv = _spline_basis(n, dt)
-    ends = np.concatenate([q_knots, slopes @ q_knots], axis=1)  # (K, 2D): values, slopes
-    left, right = ends[seg], ends[seg + 1]
-    d = q_knots.shape[1]
-    out = []
-    for w in (value, deriv):
-        out.append(
-            w[:, :1] * left[:, :d]
-            + w[:, 1:2] * left[:, d:]
-            + w[:, 2:3] * right[:, :d]
-            + w[:, 3:] * right[:, d:]
-        )
-    return out[0], out[1]
 
 
 def _knot_frame(layout: PlanarThrowLayout):
