@@ -1,8 +1,14 @@
 """Environment throughput: ``env.step`` against the physics floor, and the batch API.
 
-The floor is the same number of ``mj_step`` calls (one MuJoCo rollout, in C) on the same
-compiled model with precomputed controls, and nothing else; ``throughput_ratio`` is env
-throws per second over floor throws per second, measured in the same run (interleaved throw by throw);
+Two floors, each the same number of ``mj_step`` calls as the env step in one MuJoCo rollout
+(in C) on the same compiled model, and nothing else, measured interleaved throw by throw
+with the env steps:
+
+* ``physics_floor_throws_per_s`` (issue 13's floor): the start pose held, the ball in the cup;
+* ``replay_floor_throws_per_s``: the throw itself, its own controls from its own start state.
+  A ball in flight costs less per step than one in the cup, so this floor is the faster one.
+
+``throughput_ratio`` and ``throughput_ratio_replay`` are env throws per second over each;
 ``planning_fraction`` is the CDMP + IK + spline time over the env step time.
 """
 
@@ -60,9 +66,9 @@ def run(args: argparse.Namespace) -> dict:
     runner = mujoco.rollout.Rollout(nthread=0)
     hold = sim.initial_state[1 : 1 + 7]
 
-    # Env steps interleaved with their physics floor (the same number of mj_step calls in
-    # one rollout, controls precomputed), so that a load change on a shared machine hits both.
-    t_env = t_floor = t_plan = 0.0
+    # Env steps interleaved with their physics floors (the same number of mj_step calls in
+    # one rollout, controls precomputed), so that a load change on a shared machine hits all.
+    t_env = t_floor = t_replay = t_plan = 0.0
     steps = []
     for action, target in zip(actions, targets, strict=True):
         env.reset(options={"target": target})
@@ -75,8 +81,14 @@ def run(args: argparse.Namespace) -> dict:
         runner.rollout([model], [data], sim.initial_state[None], ctrl, nstep=ctrl.shape[1], skip_checks=True)
         t_floor += time.perf_counter() - start
         start = time.perf_counter()
-        sim.plan(np.asarray(action, dtype=float))
+        _, q_ref, qd_ref, *_ = sim.plan(np.asarray(action, dtype=float))
         t_plan += time.perf_counter() - start
+        own = sim.controls(q_ref, qd_ref)[: steps[-1]]
+        ctrl[0, : len(own)] = own
+        ctrl[0, len(own) :] = own[-1]
+        start = time.perf_counter()
+        runner.rollout([model], [data], sim.initial_state[None], ctrl, nstep=ctrl.shape[1], skip_checks=True)
+        t_replay += time.perf_counter() - start
 
     workers = args.workers or os.cpu_count() or 1
     throw_batch(actions[:workers], targets[:workers], workers=workers)  # warm up
@@ -103,6 +115,8 @@ def run(args: argparse.Namespace) -> dict:
         "throws_per_s": n / t_env,
         "physics_floor_throws_per_s": n / t_floor,
         "throughput_ratio": t_floor / t_env,
+        "replay_floor_throws_per_s": n / t_replay,
+        "throughput_ratio_replay": t_replay / t_env,
         "planning_fraction": t_plan / t_env,
         "batch_workers": workers,
         "batch_throws_per_s": n / t_batch,

@@ -1,39 +1,49 @@
-"""Many throws at once: batched planning and batched ``mujoco.rollout`` calls.
+"""Many throws at once: worker threads, each planning and rolling out its own share.
 
-A batch is planned in one vectorised IK solve and simulated in ``mujoco.rollout`` calls that
-step all its throws together on MuJoCo's own threads (``workers`` of them; the rollouts
-release the GIL). One simulator per calling thread and physics is kept for the process.
+Each worker thread owns a :class:`ThrowSimulator` and takes chunks of the batch from a shared
+queue: it plans a chunk in one vectorised IK solve (Python, holds the GIL) and rolls it out in
+``mujoco.rollout`` calls on its own thread (C, without the GIL), so one worker's planning runs
+while the others' physics does. Chunks shrink towards the end of the batch (guided
+scheduling, longest throws first), so the workers finish within about one throw of each other.
+A throw's result does not depend on its chunk, its worker or the number of workers (tested).
 """
 
 from __future__ import annotations
 
+import contextlib
 import os
 import threading
-from collections.abc import Callable
-from concurrent.futures import ThreadPoolExecutor
+from collections.abc import Callable, Iterator, Sequence
+from concurrent.futures import ThreadPoolExecutor, as_completed
 
 import numpy as np
 
 from throwing_env.env import action_bounds
 from throwing_env.layout import DEFAULT_LAYOUT
 from throwing_env.physics import NOMINAL, PhysicsParams
-from throwing_env.throw import ThrowSimulator
+from throwing_env.throw import ThrowResult, ThrowSimulator
 
-#: Throws per ``execute_many`` call and worker: enough to keep the threads busy in every
-#: rollout segment, few enough to bound the memory of the recorded states.
-THROWS_PER_WORKER = 16
+#: The largest chunk one worker takes at a time: big enough to amortise the planning's
+#: per-call overhead over several throws, small enough to keep the queue's tail short.
+MAX_CHUNK = 16
 
-_local = threading.local()
+_lock = threading.Lock()
+_idle: dict[PhysicsParams, list[ThrowSimulator]] = {}
 
 
-def simulator(physics: PhysicsParams = NOMINAL) -> ThrowSimulator:
-    """This thread's simulator for ``physics`` (built on first use)."""
-    cache = getattr(_local, "sims", None)
-    if cache is None:
-        cache = _local.sims = {}
-    if physics not in cache:
-        cache[physics] = ThrowSimulator(physics)
-    return cache[physics]
+@contextlib.contextmanager
+def simulators(physics: PhysicsParams, count: int) -> Iterator[list[ThrowSimulator]]:
+    """``count`` simulators for ``physics``, for this caller's exclusive use while the
+    context lasts (a simulator is not thread-safe); kept for the process and reused."""
+    with _lock:
+        idle = _idle.setdefault(physics, [])
+        sims = [idle.pop() for _ in range(min(count, len(idle)))]
+    sims += [ThrowSimulator(physics) for _ in range(count - len(sims))]
+    try:
+        yield sims
+    finally:
+        with _lock:
+            _idle[physics].extend(sims)
 
 
 def check_actions(thetas: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -42,6 +52,65 @@ def check_actions(thetas: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     low, high = (b.astype(float) for b in action_bounds())
     clipped = np.clip(thetas, low, high)
     return clipped, np.any(clipped != thetas, axis=1)
+
+
+def _chunks(order: np.ndarray, workers: int) -> list[np.ndarray]:
+    """Guided self-scheduling: each chunk is the remaining work over twice the workers, at
+    most ``MAX_CHUNK`` and at least one throw."""
+    out, lo = [], 0
+    while lo < len(order):
+        size = int(min(MAX_CHUNK, max(1, np.ceil((len(order) - lo) / (2 * workers)))))
+        out.append(order[lo : lo + size])
+        lo += size
+    return out
+
+
+def execute(
+    thetas: np.ndarray,
+    targets: np.ndarray,
+    rngs: Sequence[np.random.Generator | None],
+    physics: PhysicsParams = NOMINAL,
+    workers: int = 1,
+    progress: Callable[[int], None] | None = None,
+) -> list[ThrowResult]:
+    """Throw checked ``thetas`` ``(B, 76)`` at ``targets`` ``(B, 2)`` on ``workers`` threads;
+    throw ``i`` draws its noise from ``rngs[i]`` (used by that throw alone).
+    ``progress(n)`` is called, on the calling thread, after each finished chunk of ``n``."""
+    thetas, targets = np.asarray(thetas, dtype=float), np.asarray(targets, dtype=float)
+    workers = max(1, min(workers, len(thetas)))
+    # Longest first: the short throws at the end even out the workers' finishing times.
+    order = np.argsort(-thetas[:, DEFAULT_LAYOUT.tau], kind="stable")
+    chunks = _chunks(order, workers)
+    out: list[ThrowResult | None] = [None] * len(thetas)
+
+    def collect(idx: np.ndarray, results: list[ThrowResult]) -> None:
+        for i, result in zip(idx, results, strict=True):
+            out[i] = result
+        if progress is not None:
+            progress(len(idx))
+
+    with simulators(physics, workers) as sims:
+        if workers == 1:
+            for idx in chunks:
+                collect(idx, sims[0].execute_many(thetas[idx], targets[idx], [rngs[i] for i in idx]))
+            return out
+        queue = iter(chunks)
+        take = threading.Lock()
+
+        def work(sim: ThrowSimulator) -> list[tuple[np.ndarray, list[ThrowResult]]]:
+            done = []
+            while True:
+                with take:
+                    idx = next(queue, None)
+                if idx is None:
+                    return done
+                done.append((idx, sim.execute_many(thetas[idx], targets[idx], [rngs[i] for i in idx])))
+
+        with ThreadPoolExecutor(max_workers=workers) as pool:
+            for future in as_completed([pool.submit(work, sim) for sim in sims]):
+                for idx, results in future.result():
+                    collect(idx, results)
+    return out
 
 
 def throw_batch(
@@ -56,53 +125,23 @@ def throw_batch(
     """Execute ``thetas`` ``(B, 76)`` at ``targets`` ``(B, 2)``; returns one info dict per throw.
 
     Actions are checked like ``env.step`` (NaN/inf or wrong shape: ``ValueError``; out of
-    bounds: clipped and flagged). ``workers`` (MuJoCo rollout threads) defaults to the number
-    of CPUs. With execution noise, throw ``i`` uses ``numpy.random.default_rng([seed,
-    first_index + i])``; a throw's result depends neither on the number of workers nor on the
-    other throws of the batch, nor on how a long job is split into calls.
-    ``progress(n)`` is called after each finished group of ``n`` throws.
+    bounds: clipped and flagged). ``workers`` (threads) defaults to the number of CPUs. With
+    execution noise, throw ``i`` uses ``numpy.random.default_rng([seed, first_index + i])``;
+    a throw's result depends neither on the number of workers nor on the other throws of
+    the batch, nor on how a long job is split into calls. ``progress(n)`` is called after
+    each finished chunk of ``n`` throws.
     """
     clipped, was_clipped = check_actions(thetas)
     targets = np.atleast_2d(np.asarray(targets, dtype=float))
     if targets.shape != (len(clipped), 2) or not np.all(np.isfinite(targets)):
         raise ValueError(f"targets must be finite with shape ({len(clipped)}, 2), got {targets.shape}")
-    workers = max(1, min(workers or os.cpu_count() or 1, len(clipped)))
-    sim = simulator(physics)
-    sim.set_threads(workers if workers > 1 else 0)
     base = seed if seed is not None else 0
-    out: list[dict | None] = [None] * len(clipped)
-
-    def collect(idx: np.ndarray, results) -> None:
-        for i, result in zip(idx, results, strict=True):
-            info = result.info()
-            info["action_clipped"] = bool(was_clipped[i])
-            info["target"] = targets[i].copy()
-            out[i] = info
-        if progress is not None:
-            progress(len(idx))
-
-    # Groups of throws with similar durations: a group's rollouts run until its last ball is
-    # down, so mixing short and long throws would leave threads idle at the end of each group.
-    # (A throw's result does not depend on its group.)
-    group = THROWS_PER_WORKER * workers
-    order = np.argsort(clipped[:, DEFAULT_LAYOUT.tau], kind="stable")
-    groups = [order[lo : lo + group] for lo in range(0, len(order), group)]
-
-    def prepare(idx: np.ndarray):
-        rngs = [np.random.default_rng([base, first_index + int(i)]) for i in idx]
-        return sim.prepare(clipped[idx], targets[idx], rngs)
-
-    if workers == 1:
-        for idx in groups:
-            collect(idx, sim.finish(prepare(idx)))
-        return out
-    # A two-stage pipeline: plan group j + 1 (GIL) while group j rolls out on MuJoCo's threads.
-    with ThreadPoolExecutor(max_workers=1) as pool:
-        pending = None
-        for idx in groups:
-            prepared = prepare(idx)
-            if pending is not None:
-                collect(pending[0], pending[1].result())
-            pending = (idx, pool.submit(sim.finish, prepared))
-        collect(pending[0], pending[1].result())
+    rngs = [np.random.default_rng([base, first_index + i]) for i in range(len(clipped))]
+    results = execute(clipped, targets, rngs, physics, workers or os.cpu_count() or 1, progress)
+    out = []
+    for i, result in enumerate(results):
+        info = result.info()
+        info["action_clipped"] = bool(was_clipped[i])
+        info["target"] = targets[i].copy()
+        out.append(info)
     return out

@@ -171,18 +171,12 @@ class ThrowSimulator:
         self.q_start = start_configuration(layout)
         self.dt = self.model.opt.timestep
         self.force_limit = self.model.jnt_actfrcrange[[self.model.joint(n).id for n in ARM_JOINTS], 1]
-        self.set_threads(0)
+        # Rollouts run on the calling thread (threads: one simulator each, throwing_env.batch).
+        self._rollout = rollout.Rollout(nthread=0)
+        self._datas = [mujoco.MjData(self.model)]
         self._nq, self._nv = self.model.nq, self.model.nv
         self._nsens = self.model.nsensordata  # rows of _run: state, then sensordata (cup first)
         self.initial_state = self._settled_state()
-
-    def set_threads(self, nthread: int) -> None:
-        """Run batched rollouts on ``nthread`` MuJoCo threads (0: the calling thread)."""
-        if getattr(self, "_nthread", None) == nthread:
-            return
-        self._nthread = nthread
-        self._rollout = rollout.Rollout(nthread=nthread)
-        self._datas = [mujoco.MjData(self.model) for _ in range(max(1, nthread))]
 
     # ----------------------------------------------------------------- set-up
     def _settled_state(self) -> np.ndarray:
@@ -297,14 +291,13 @@ class ThrowSimulator:
 
     def execute_many(self, thetas, targets, rngs=None, record: bool = False) -> list[ThrowResult]:
         """Throws ``thetas`` ``(B, 76)`` at ``targets`` ``(B, 2)``, simulated together in
-        ``mujoco.rollout`` calls (on the simulator's rollout threads). A throw's result does
-        not depend on the others in the batch: :meth:`execute` is a batch of one."""
+        ``mujoco.rollout`` calls on the calling thread. A throw's result does not depend on
+        the others in the batch: :meth:`execute` is a batch of one."""
         return self.finish(self.prepare(thetas, targets, rngs), record)
 
     def prepare(self, thetas, targets, rngs=None) -> tuple:
         """The planning half of :meth:`execute_many` (Python, holds the GIL): plans, limit
-        checks and controls. :meth:`finish` simulates them (mostly in MuJoCo, without the GIL),
-        so a batch pipeline can plan the next batch while this one rolls out."""
+        checks and controls. :meth:`finish` simulates them (mostly in MuJoCo, without the GIL)."""
         thetas = np.asarray(thetas, dtype=float)
         targets = np.asarray(targets, dtype=float).reshape(len(thetas), 2)
         rngs = [None] * len(thetas) if rngs is None else list(rngs)
@@ -359,45 +352,50 @@ class ThrowSimulator:
         control. Fixed boundaries keep a throw's states independent of the batch (a rollout
         restarts its solver's warm start at each call). Rows are the state after each step
         followed by the sensordata (cup position, then the arm joints' total torques)."""
-        n = len(ctrls)
-        chunks: list[list[np.ndarray]] = [[] for _ in range(n)]
-        landing: list[tuple | None] = [None] * n
+        n, nstate, nu = len(ctrls), len(self.initial_state), self.model.nu
+        # Each throw's rows go straight into its own buffer (state, then sensordata), long
+        # enough for its swing and the longest flight; pages past the landing are never touched.
         limit = [len(c) + int(np.ceil(MAX_FLIGHT_TIME / self.dt)) for c in ctrls]
-        state = np.array(starts, dtype=float).reshape(n, len(self.initial_state))
+        limit = [FIRST_SEGMENT + SEGMENT * int(np.ceil(max(0, k - FIRST_SEGMENT) / SEGMENT)) for k in limit]
+        rows = [np.empty((k, nstate + self._nsens)) for k in limit]
+        landing: list[tuple | None] = [None] * n
+        state = np.array(starts, dtype=float).reshape(n, nstate)
         active = list(range(n))
         start = 0
         while active:
             length = FIRST_SEGMENT if start == 0 else SEGMENT
-            seg = np.empty((len(active), length, self.model.nu))
+            end = start + length
+            seg = np.empty((len(active), length, nu))
             for row, i in enumerate(active):
-                c = ctrls[i][start : start + length]
+                c = ctrls[i][start:end]
                 seg[row, : len(c)] = c
                 seg[row, len(c) :] = ctrls[i][-1]
-            rows = self._run(state[active], seg)
+            out, sensors = self._rollout_segment(state[active], seg)
             still = []
             for row, i in enumerate(active):
-                new = rows[row]
+                rows[i][start:end, :nstate] = out[row]
+                rows[i][start:end, nstate:] = sensors[row]
+                state[i] = out[row, -1]
                 if landing[i] is None:
-                    prev = chunks[i][-1][-1:] if chunks[i] else new[:0]
-                    found = self._find_landing(np.concatenate([prev, new]), targets[i])
+                    first = max(start - 1, 0)  # the last row before the segment, if any
+                    found = self._find_landing(rows[i][first:end], targets[i])
                     if found is not None:
-                        shift = start - len(prev)
-                        landing[i] = (found[0] + shift, found[1])
-                chunks[i].append(new)
-                state[i] = new[-1, : -self._nsens]
-                end = start + length
-                if end < len(ctrls[i]) or (landing[i] is None and end < limit[i]):  # whole swing, then flight
+                        landing[i] = (found[0] + first, found[1])
+                if end < len(ctrls[i]) or (landing[i] is None and end < limit[i]):  # swing, then flight
                     still.append(i)
+                else:
+                    rows[i] = rows[i][:end]
             active = still
-            start += length
-        return [(np.concatenate(c), land) for c, land in zip(chunks, landing, strict=True)]
+            start = end
+        return list(zip(rows, landing, strict=True))
 
-    def _run(self, state: np.ndarray, ctrl: np.ndarray) -> np.ndarray:
-        """Roll out ``ctrl`` ``(B, T, nu)`` from ``state`` ``(B, nstate)``: ``(B, T, nstate +
-        nsensordata)``, the sensors being the cup position, then the arm joints' total torques."""
+    def _rollout_segment(self, state: np.ndarray, ctrl: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Roll out ``ctrl`` ``(B, T, nu)`` from ``state`` ``(B, nstate)``: the states after
+        each step ``(B, T, nstate)`` and the sensordata ``(B, T, nsensordata)`` (the cup
+        position, then the arm joints' total torques)."""
         b, n = ctrl.shape[:2]
         out = np.empty((b, n, state.shape[-1]))
-        cup = np.empty((b, n, self._nsens))
+        sensors = np.empty((b, n, self._nsens))
         self._rollout.rollout(
             [self.model] * b,
             self._datas,
@@ -406,9 +404,14 @@ class ThrowSimulator:
             nstep=n,
             skip_checks=True,
             state=out,
-            sensordata=cup,
+            sensordata=sensors,
         )
-        return np.concatenate([out, cup], axis=2)
+        return out, sensors
+
+    def _run(self, state: np.ndarray, ctrl: np.ndarray) -> np.ndarray:
+        """:meth:`_rollout_segment` as rows ``(B, T, nstate + nsensordata)``: each step's
+        state followed by its sensordata."""
+        return np.concatenate(self._rollout_segment(state, ctrl), axis=2)
 
     def _ball(self, states: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         i = 1 + self.ids.ball_qpos
@@ -419,9 +422,11 @@ class ThrowSimulator:
         """Index and fraction of the first step where the ball comes down through the target
         height (or reaches the floor); ``None`` if it has not yet. Release is judged later, in
         :meth:`_result`: a ball that never left the cup cannot come down through the height."""
-        ball, vel = self._ball(states)
         height = target[1]
         floor = self.physics.ball_radius + 1e-3
+        if len(states) < 2 or states[1:, 3 + self.ids.ball_qpos].min() >= max(height, floor):  # common
+            return None
+        ball, vel = self._ball(states)
         down = (vel[1:, 2] < 0) & (ball[:-1, 2] >= height) & (ball[1:, 2] < height)
         on_floor = ball[1:, 2] <= floor
         candidates = np.flatnonzero(down | on_floor)

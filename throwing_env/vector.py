@@ -1,7 +1,7 @@
 """A batched vector env behind ``gym.make_vec(id, num_envs=K, vectorization_mode="vector_entry_point")``.
 
-One step throws ``K`` balls with one :meth:`ThrowSimulator.execute_many` call (batched IK,
-``mujoco.rollout`` over all throws on ``workers`` threads). Sub-env ``i`` behaves exactly like
+One step throws ``K`` balls through :func:`throwing_env.batch.execute` (``workers`` threads,
+each planning and rolling out chunks of the batch). Sub-env ``i`` behaves exactly like
 ``gym.make(id)`` reset with the same seed (tested): its own RNG draws its targets and its
 execution noise. Every step ends every episode, so the vector env resets in the same step
 (``AutoresetMode.SAME_STEP``): the returned observations are the new targets, the throw's
@@ -24,8 +24,8 @@ from throwing_env.physics import NOMINAL, REALITY_GAP, PhysicsParams
 class TalosThrowVectorEnv(gym.vector.VectorEnv):
     """``num_envs`` throwing envs stepped as one batch (see the module docstring).
 
-    Arguments as ``TalosThrowEnv`` (``physics``, ``base_physics``) plus ``workers``: MuJoCo
-    rollout threads (default: the number of CPUs, at most ``num_envs``). Rendering and
+    Arguments as ``TalosThrowEnv`` (``physics``, ``base_physics``) plus ``workers``: threads
+    (default: the number of CPUs, at most ``num_envs``). Rendering and
     trajectory recording are single-env features."""
 
     metadata = {"autoreset_mode": gym.vector.AutoresetMode.SAME_STEP, "render_modes": []}
@@ -40,7 +40,7 @@ class TalosThrowVectorEnv(gym.vector.VectorEnv):
     ) -> None:
         import os
 
-        from throwing_env.batch import check_actions, simulator
+        from throwing_env.batch import check_actions, execute
 
         if not isinstance(num_envs, int | np.integer) or num_envs < 1:
             raise ValueError(f"num_envs must be a positive integer, got {num_envs!r}")
@@ -52,7 +52,7 @@ class TalosThrowVectorEnv(gym.vector.VectorEnv):
             self.physics = base_physics.replace(physics)
         else:
             raise ValueError(f"physics must be a dict of overrides or a PhysicsParams, got {type(physics)}")
-        self._check_actions = check_actions
+        self._check_actions, self._execute = check_actions, execute
         self.num_envs = int(num_envs)
         self.render_mode = None
         self.target_area = TARGET_AREA
@@ -61,9 +61,7 @@ class TalosThrowVectorEnv(gym.vector.VectorEnv):
         self.single_observation_space = gym.spaces.Box(TARGET_AREA.low, TARGET_AREA.high, dtype=np.float32)
         self.action_space = batch_space(self.single_action_space, self.num_envs)
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
-        self.simulator = simulator(self.physics)
-        workers = max(1, min(workers or os.cpu_count() or 1, self.num_envs))
-        self._nthread = workers if workers > 1 else 0
+        self.workers = max(1, min(workers or os.cpu_count() or 1, self.num_envs))
         self._rngs: list[np.random.Generator | None] = [None] * self.num_envs
         self._targets = np.tile([1.5, 0.5], (self.num_envs, 1))
 
@@ -113,10 +111,8 @@ class TalosThrowVectorEnv(gym.vector.VectorEnv):
         if not np.all(np.isfinite(actions)):
             raise ValueError("actions contain NaN or inf values")
         thetas, clipped = self._check_actions(actions)
-        self.simulator.set_threads(self._nthread)  # the simulator is shared per thread and physics
-        results = self.simulator.execute_many(
-            thetas, self._targets, [self._rng(i) for i in range(self.num_envs)]
-        )
+        rngs = [self._rng(i) for i in range(self.num_envs)]
+        results = self._execute(thetas, self._targets, rngs, self.physics, self.workers)
         rewards = np.array([-float(r.error) if r.valid else -INVALID_PENALTY for r in results])
         final_obs = self._targets.astype(np.float32)
         final_info: dict[str, Any] = {}
