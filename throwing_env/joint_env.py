@@ -207,7 +207,9 @@ class TalosThrowJointEnv(gym.Env):
         # spends 18 of the tolerated 20 ms at the torque clamp; without it, peak 0.87 x the limit).
         # The in-loop latency (control_delay) lives in the servo gains, as in the one-step env.
         ctrl = np.clip(q_ref, self._ctrl_low, self._ctrl_high)
-        rows = sim._run(self._row[None, : -sim._nsens], ctrl[None])[0]
+        rows = np.empty((n, len(self._row)))
+        # The solver's warm start carries over, as in one uninterrupted rollout.
+        self._warmstart = sim.rollout_rows(self._row[: -sim._nsens], ctrl, rows, self._warmstart)
         self._q_ref, self._time, self._n_steps = new, float(times[-1, 0]), self._n_steps + 1
 
         clip_flag = bool(np.any(clipped != a))
@@ -264,9 +266,10 @@ class TalosThrowJointEnv(gym.Env):
         state = sim.start_state(rng)
         self._row = np.concatenate([state, self._sensors(state)])
         self._q_ref = sim.q_start.copy()
+        self._warmstart = None  # a cold start, as the one-step env's first call
         self._time, self._n_steps, self._done = 0.0, 0, False
         self._speed, self._offset = 1.0, np.zeros(7)
-        # Every physics step of the episode, start state first (rows of ThrowSimulator._run).
+        # Every physics step of the episode, start state first (rows of ThrowSimulator.rollout_rows).
         self._states = np.empty((self.max_steps * self.substeps + 1, len(self._row)))
         self._states[0], self._n_rows = self._row, 1
         self._tracking = 0.0
@@ -279,7 +282,7 @@ class TalosThrowJointEnv(gym.Env):
         }  # nothing executed yet
 
     def _sensors(self, state: np.ndarray) -> np.ndarray:
-        """Sensordata of ``state`` as a row of ``_run`` has it (cup position, joint torques),
+        """Sensordata of ``state`` as a row of ``rollout_rows`` has it (cup position, joint torques),
         the servos commanded to hold the start pose."""
         import mujoco
 

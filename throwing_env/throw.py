@@ -28,11 +28,9 @@ IK_POSITION_TOL, IK_ORIENTATION_TOL = 1e-3, 1e-2
 RELEASE_DISTANCE = 0.06
 #: Longest simulated flight after the swing (s).
 MAX_FLIGHT_TIME = 3.0
-#: Physics steps of the first ``mujoco.rollout`` call (no swing is shorter: tau >= 0.55 s
-#: plus the settling time), then of each further call; the boundaries are the same fixed
-#: step counts for every throw. Each call costs ~5 steps' worth of overhead, and a ball
-#: that lands mid-segment wastes the rest of it: ~96 balances the two.
-FIRST_SEGMENT, SEGMENT = 384, 96
+#: Physics steps of each ``mujoco.rollout`` call after the swing while the ball is still
+#: in the cup (once it is out, calls are sized by its ballistic flight time).
+SEGMENT = 96
 HIT_RADIUS = 0.09  # a hit is a landing error <= 0.09 m (paper, section 4.2)
 
 #: The joint friction the servo's feed-forward compensates: the nominal (URDF) damping.
@@ -175,7 +173,7 @@ class ThrowSimulator:
         self._rollout = rollout.Rollout(nthread=0)
         self._datas = [mujoco.MjData(self.model)]
         self._nq, self._nv = self.model.nq, self.model.nv
-        self._nsens = self.model.nsensordata  # rows of _run: state, then sensordata (cup first)
+        self._nsens = self.model.nsensordata  # rows: state, then sensordata (cup first)
         self.initial_state = self._settled_state()
 
     # ----------------------------------------------------------------- set-up
@@ -344,74 +342,75 @@ class ThrowSimulator:
     def _simulate(
         self, ctrls: list[np.ndarray], targets: np.ndarray, starts: list[np.ndarray]
     ) -> list[tuple[np.ndarray, tuple | None]]:
-        """Roll out every throw's swing and then its held end pose until its ball comes down.
+        """:meth:`_simulate_one` for each throw."""
+        return [self._simulate_one(c, t, s) for c, t, s in zip(ctrls, targets, starts, strict=True)]
 
-        All throws advance together in segments at fixed step counts (``FIRST_SEGMENT``, then
-        every ``SEGMENT``), one ``mujoco.rollout`` call per segment for all throws
-        still in the air; a swing shorter than the segment is padded with its held final
-        control. Fixed boundaries keep a throw's states independent of the batch (a rollout
-        restarts its solver's warm start at each call). Rows are the state after each step
-        followed by the sensordata (cup position, then the arm joints' total torques)."""
-        n, nstate, nu = len(ctrls), len(self.initial_state), self.model.nu
-        # Each throw's rows go straight into its own buffer (state, then sensordata), long
-        # enough for its swing and the longest flight; pages past the landing are never touched.
-        limit = [len(c) + int(np.ceil(MAX_FLIGHT_TIME / self.dt)) for c in ctrls]
-        limit = [FIRST_SEGMENT + SEGMENT * int(np.ceil(max(0, k - FIRST_SEGMENT) / SEGMENT)) for k in limit]
-        rows = [np.empty((k, nstate + self._nsens)) for k in limit]
-        landing: list[tuple | None] = [None] * n
-        state = np.array(starts, dtype=float).reshape(n, nstate)
-        active = list(range(n))
-        start = 0
-        while active:
-            length = FIRST_SEGMENT if start == 0 else SEGMENT
-            end = start + length
-            seg = np.empty((len(active), length, nu))
-            for row, i in enumerate(active):
-                c = ctrls[i][start:end]
-                seg[row, : len(c)] = c
-                seg[row, len(c) :] = ctrls[i][-1]
-            out, sensors = self._rollout_segment(state[active], seg)
-            still = []
-            for row, i in enumerate(active):
-                rows[i][start:end, :nstate] = out[row]
-                rows[i][start:end, nstate:] = sensors[row]
-                state[i] = out[row, -1]
-                if landing[i] is None:
-                    first = max(start - 1, 0)  # the last row before the segment, if any
-                    found = self._find_landing(rows[i][first:end], targets[i])
-                    if found is not None:
-                        landing[i] = (found[0] + first, found[1])
-                if end < len(ctrls[i]) or (landing[i] is None and end < limit[i]):  # swing, then flight
-                    still.append(i)
-                else:
-                    rows[i] = rows[i][:end]
-            active = still
-            start = end
-        return list(zip(rows, landing, strict=True))
+    def _simulate_one(self, ctrl: np.ndarray, target: np.ndarray, start: np.ndarray):
+        """Roll out a throw's swing and then its held end pose until its ball comes down:
+        ``(rows, landing)``, rows being the state after each step followed by the sensordata
+        (cup position, then the arm joints' total torques), landing as :meth:`_find_landing`.
 
-    def _rollout_segment(self, state: np.ndarray, ctrl: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Roll out ``ctrl`` ``(B, T, nu)`` from ``state`` ``(B, nstate)``: the states after
-        each step ``(B, T, nstate)`` and the sensordata ``(B, T, nsensordata)`` (the cup
-        position, then the arm joints' total torques)."""
-        b, n = ctrl.shape[:2]
-        out = np.empty((b, n, state.shape[-1]))
-        sensors = np.empty((b, n, self._nsens))
+        The swing is one ``mujoco.rollout`` call; the flight then runs in calls sized by the
+        ball's ballistic time to the target height (a few steps of overshoot instead of a
+        fixed segment's). Each call continues from the last one's constraint-solver warm
+        start, so the rows are bit-identical to one uninterrupted rollout whatever the calls'
+        lengths: a throw's result depends on nothing but the throw."""
+        nstate = len(self.initial_state)
+        limit = len(ctrl) + int(np.ceil(MAX_FLIGHT_TIME / self.dt))
+        rows = np.empty((limit, nstate + self._nsens))
+        warmstart, start_row, end = None, 0, len(ctrl)
+        while True:
+            seg = np.empty((end - start_row, self.model.nu))
+            swing = ctrl[start_row:end]
+            seg[: len(swing)], seg[len(swing) :] = swing, ctrl[-1]
+            warmstart = self.rollout_rows(start, seg, rows[start_row:end], warmstart)
+            first = max(start_row - 1, 0)  # the last row before this call, if any
+            found = self._find_landing(rows[first:end], target)
+            if found is not None:
+                return rows[:end], (found[0] + first, found[1])
+            if end >= limit:
+                return rows[:end], None
+            start, start_row = rows[end - 1, :nstate], end
+            end = min(limit, end + self._flight_steps(rows[end - 1], target))
+
+    def _flight_steps(self, row: np.ndarray, target: np.ndarray) -> int:
+        """Steps to roll next: to just past the ballistic crossing of the target height (or
+        the floor) if the ball has left the cup, else ``SEGMENT``."""
+        (ball,), (vel,) = self._ball(row[None])
+        cup = row[len(row) - self._nsens :][:3]
+        if np.linalg.norm(ball - cup) < RELEASE_DISTANCE:
+            return SEGMENT
+        g = -self.model.opt.gravity[2]
+        height = target[1] if ball[2] >= target[1] else self.physics.ball_radius + 1e-3
+        fall = vel[2] ** 2 + 2.0 * g * (ball[2] - height)
+        t = (vel[2] + np.sqrt(max(fall, 0.0))) / g
+        return int(np.clip(np.ceil(t / self.dt) + 2, 1, SEGMENT))
+
+    def rollout_rows(
+        self, state: np.ndarray, ctrl: np.ndarray, out: np.ndarray, warmstart: np.ndarray | None = None
+    ) -> np.ndarray:
+        """Roll out ``ctrl`` ``(T, nu)`` from ``state`` (``mjSTATE_FULLPHYSICS``) into ``out``
+        ``(T, nstate + nsensordata)`` rows: the state after each step, then its sensordata.
+        ``warmstart`` is the constraint solver's warm start that the previous call returned
+        (``None``: a cold start); passing it on makes consecutive calls bit-identical to one
+        long rollout. Returns the warm start after the last step. The one place physics runs."""
+        n, nstate = len(ctrl), len(state)
+        states = np.empty((1, n, nstate))
+        sensors = np.empty((1, n, self._nsens))
+        kwargs = {} if warmstart is None else {"initial_warmstart": warmstart[None]}
         self._rollout.rollout(
-            [self.model] * b,
+            [self.model],
             self._datas,
-            state,
-            ctrl,
+            state[None],
+            ctrl[None],
             nstep=n,
             skip_checks=True,
-            state=out,
+            state=states,
             sensordata=sensors,
+            **kwargs,
         )
-        return out, sensors
-
-    def _run(self, state: np.ndarray, ctrl: np.ndarray) -> np.ndarray:
-        """:meth:`_rollout_segment` as rows ``(B, T, nstate + nsensordata)``: each step's
-        state followed by its sensordata."""
-        return np.concatenate(self._rollout_segment(state, ctrl), axis=2)
+        out[:, :nstate], out[:, nstate:] = states[0], sensors[0]
+        return self._datas[0].qacc_warmstart.copy()
 
     def _ball(self, states: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         i = 1 + self.ids.ball_qpos
@@ -439,7 +438,7 @@ class ThrowSimulator:
         return k, float((z0 - height) / (z0 - z1))
 
     def executed_limits(self, states: np.ndarray) -> dict:
-        """Limits measured on the executed motion (rows of :meth:`_run`, any length): peak joint
+        """Limits measured on the executed motion (rows of :meth:`rollout_rows`, any length): peak joint
         velocity / URDF limit, peak total joint torque / URDF effort limit (<= 1: the clamp
         bounds it), the fraction of steps with some joint at the clamp, the longest total time
         one joint spent there, and the reason the throw is invalid (``""`` if none)."""
