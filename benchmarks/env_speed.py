@@ -10,6 +10,10 @@ with the env steps:
 
 ``throughput_ratio`` and ``throughput_ratio_replay`` are env throws per second over each;
 ``planning_fraction`` is the CDMP + IK + spline time over the env step time.
+
+``batch_speedup`` is the median, over rounds of 50 throws, of ``throw_batch``'s time with one
+thread over its time with ``workers`` threads, each round measured back to back (the
+quartiles and the ratio of the summed times come with it).
 """
 
 from __future__ import annotations
@@ -25,6 +29,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--n", type=int, default=100, help="throws per measurement (default 100)")
     parser.add_argument("--workers", type=int, default=None, help="batch threads (default: all CPUs)")
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument(
+        "--passes", type=int, default=4, help="passes over the throws for the batch speed-up (default 4)"
+    )
 
 
 def valid_random_actions(n: int, seed: int) -> np.ndarray:
@@ -54,8 +61,8 @@ def run(args: argparse.Namespace) -> dict:
     import throwing_env  # noqa: F401  (registers the ids)
     from throwing_env.batch import throw_batch
 
-    if args.n < 1:
-        raise ValueError(f"--n must be >= 1, got {args.n}")
+    if args.n < 1 or args.passes < 1:
+        raise ValueError(f"--n and --passes must be >= 1, got {args.n} and {args.passes}")
     actions = valid_random_actions(args.n, args.seed)
     env = gym.make("throwing/TalosThrow-v1")
     env.reset(seed=args.seed)
@@ -92,15 +99,22 @@ def run(args: argparse.Namespace) -> dict:
 
     workers = args.workers or os.cpu_count() or 1
     throw_batch(actions[:workers], targets[:workers], workers=workers)  # warm up
-    t_single = t_batch = 0.0
-    for lo in range(0, args.n, 50):  # alternated, for the same reason, in batches of 50
-        part = slice(lo, lo + 50)
-        start = time.perf_counter()
-        throw_batch(actions[part], targets[part], workers=1)
-        t_single += time.perf_counter() - start
-        start = time.perf_counter()
-        throw_batch(actions[part], targets[part], workers=workers)
-        t_batch += time.perf_counter() - start
+    # One thread and `workers` threads alternated in calls of 50 throws, over `passes` passes
+    # of the actions: each round is a pair measured back to back, so a disturbance of the
+    # machine (a shared VM) that hits one round shows as an outlier that the median ignores.
+    rounds = []
+    for _ in range(args.passes):
+        for lo in range(0, args.n, 50):
+            part = slice(lo, lo + 50)
+            start = time.perf_counter()
+            throw_batch(actions[part], targets[part], workers=1)
+            single = time.perf_counter() - start
+            start = time.perf_counter()
+            throw_batch(actions[part], targets[part], workers=workers)
+            rounds.append((single, time.perf_counter() - start, len(actions[part])))
+    rounds = np.array(rounds)
+    speedups = rounds[:, 0] / rounds[:, 1]
+    t_single, t_batch, n_rounds = rounds.sum(axis=0)
     n = args.n
     by_size = {}
     for size in (1, 4, 16, 64):
@@ -119,8 +133,11 @@ def run(args: argparse.Namespace) -> dict:
         "throughput_ratio_replay": t_replay / t_env,
         "planning_fraction": t_plan / t_env,
         "batch_workers": workers,
-        "batch_throws_per_s": n / t_batch,
-        "single_thread_throws_per_s": n / t_single,
-        "batch_speedup": t_single / t_batch,
+        "batch_throws_per_s": n_rounds / t_batch,
+        "single_thread_throws_per_s": n_rounds / t_single,
+        "batch_speedup": float(np.median(speedups)),
+        "batch_speedup_total": t_single / t_batch,
+        "batch_speedup_quartiles": np.percentile(speedups, [25, 75]).tolist(),
+        "batch_rounds": len(rounds),
         "batch_throws_per_s_by_batch_size": by_size,
     }

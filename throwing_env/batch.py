@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import contextlib
 import os
+import sys
 import threading
 from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import ThreadPoolExecutor, as_completed
@@ -54,15 +55,45 @@ def check_actions(thetas: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return clipped, np.any(clipped != thetas, axis=1)
 
 
+#: The first chunk of each worker: small, so that the workers' first plannings (which
+#: all hold the GIL) take turns quickly and every core is rolling out within a few ms.
+FIRST_CHUNK = 2
+#: Python's GIL switch interval while worker threads run (default 5 ms): a worker whose
+#: rollout returned waits at most this long for another's planning to yield the GIL.
+SWITCH_INTERVAL = 5e-4
+
+
 def _chunks(order: np.ndarray, workers: int) -> list[np.ndarray]:
-    """Guided self-scheduling: each chunk is the remaining work over twice the workers, at
-    most ``MAX_CHUNK`` and at least one throw."""
+    """Guided self-scheduling: after each worker's ``FIRST_CHUNK``, each chunk is the
+    remaining work over twice the workers, at most ``MAX_CHUNK`` and at least one throw."""
     out, lo = [], 0
     while lo < len(order):
-        size = int(min(MAX_CHUNK, max(1, np.ceil((len(order) - lo) / (2 * workers)))))
+        guided = np.ceil((len(order) - lo) / (2 * workers))
+        size = FIRST_CHUNK if len(out) < workers else int(min(MAX_CHUNK, max(1, guided)))
         out.append(order[lo : lo + size])
         lo += size
     return out
+
+
+_switch_lock = threading.Lock()
+_switch_users = [0, 0.0]  # threads inside _short_switch_interval, and the interval to restore
+
+
+@contextlib.contextmanager
+def _short_switch_interval() -> Iterator[None]:
+    """``SWITCH_INTERVAL`` while any batch runs its workers; the caller's setting after."""
+    with _switch_lock:
+        if _switch_users[0] == 0:
+            _switch_users[1] = sys.getswitchinterval()
+            sys.setswitchinterval(min(SWITCH_INTERVAL, _switch_users[1]))
+        _switch_users[0] += 1
+    try:
+        yield
+    finally:
+        with _switch_lock:
+            _switch_users[0] -= 1
+            if _switch_users[0] == 0:
+                sys.setswitchinterval(_switch_users[1])
 
 
 def execute(
@@ -106,7 +137,7 @@ def execute(
                     return done
                 done.append((idx, sim.execute_many(thetas[idx], targets[idx], [rngs[i] for i in idx])))
 
-        with ThreadPoolExecutor(max_workers=workers) as pool:
+        with _short_switch_interval(), ThreadPoolExecutor(max_workers=workers) as pool:
             for future in as_completed([pool.submit(work, sim) for sim in sims]):
                 for idx, results in future.result():
                     collect(idx, results)

@@ -175,6 +175,11 @@ class ThrowSimulator:
         self._nq, self._nv = self.model.nq, self.model.nv
         self._nsens = self.model.nsensordata  # rows: state, then sensordata (cup first)
         self.initial_state = self._settled_state()
+        # Columns of a row (state, then sensordata) that executed_limits reads, and their limits.
+        self._limit_columns = np.concatenate(
+            [1 + self._nq + self.ids.arm_dof, len(self.initial_state) + self.ids.torque_sensor]
+        )
+        self._limits = np.concatenate([VELOCITY_LIMITS, self.force_limit])
 
     # ----------------------------------------------------------------- set-up
     def _settled_state(self) -> np.ndarray:
@@ -442,14 +447,16 @@ class ThrowSimulator:
         velocity / URDF limit, peak total joint torque / URDF effort limit (<= 1: the clamp
         bounds it), the fraction of steps with some joint at the clamp, the longest total time
         one joint spent there, and the reason the throw is invalid (``""`` if none)."""
-        velocity = np.abs(states[:, 1 + self._nq + self.ids.arm_dof]) / VELOCITY_LIMITS
-        sensors = states[:, len(states[0]) - self._nsens :]
-        torque = np.abs(sensors[:, self.ids.torque_sensor]) / self.force_limit
+        # One gather of the arm's joint velocities and total torques, over their limits.
+        ratio = np.abs(states[:, self._limit_columns]) / self._limits
+        velocity, torque = ratio[:, :7], ratio[:, 7:]
+        peak = ratio.max(axis=0)
         at_clamp = torque >= 1.0 - 1e-9
-        saturation_time = float(at_clamp.sum(axis=0).max() * self.dt)
+        clamped_steps = at_clamp.sum(axis=0)
+        saturation_time = float(clamped_steps.max() * self.dt)
         out = {
-            "velocity_limit_ratio": float(velocity.max()),
-            "torque_limit_ratio": float(torque.max()),
+            "velocity_limit_ratio": float(peak[:7].max()),
+            "torque_limit_ratio": float(peak[7:].max()),
             "torque_saturation": float(np.mean(at_clamp.any(axis=1))),
             "torque_saturation_time": saturation_time,
             "reason": "",
@@ -461,7 +468,7 @@ class ThrowSimulator:
                 f"at t = {(k + 1) * self.dt:.3f} s"
             )
         elif saturation_time > TORQUE_SATURATION_TOL:
-            j = int(np.argmax(at_clamp.sum(axis=0)))
+            j = int(np.argmax(clamped_steps))
             out["reason"] = (
                 f"torque_limit: {ARM_JOINTS[j]} at its effort limit for {saturation_time:.3f} s "
                 f"(tolerance {TORQUE_SATURATION_TOL} s)"

@@ -13,12 +13,15 @@ from pathlib import Path
 @dataclass(frozen=True)
 class Config:
     env_throws: int = 100
+    """Throws of the env benchmark (``bench env --n``)."""
+    env_passes: int = 4
+    """Its passes for the batch speed-up (``bench env --passes``)."""
     n_ae: int = 800
     """Throws in the timed D_AE build (the full build is 800)."""
 
     @classmethod
     def quick(cls) -> Config:
-        return cls(env_throws=20, n_ae=40)
+        return cls(env_throws=20, env_passes=1, n_ae=40)
 
 
 def run(config: Config, out: Path, backend: str = "local", workers: int | None = None, progress=None) -> dict:
@@ -28,7 +31,8 @@ def run(config: Config, out: Path, backend: str = "local", workers: int | None =
     from throwing_env.io import write_json_atomic
 
     start = time.perf_counter()
-    env = env_bench(argparse.Namespace(n=config.env_throws, workers=workers, seed=0))
+    options = argparse.Namespace(n=config.env_throws, passes=config.env_passes, workers=workers, seed=0)
+    env = env_bench(options)
     folder = Path(tempfile.mkdtemp())
     try:
         t = time.perf_counter()
