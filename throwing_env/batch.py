@@ -26,7 +26,7 @@ from throwing_env.throw import ThrowResult, ThrowSimulator
 
 #: The largest chunk one worker takes at a time: big enough to amortise the planning's
 #: per-call overhead over several throws, small enough to keep the queue's tail short.
-MAX_CHUNK = 16
+MAX_CHUNK = 32
 
 _lock = threading.Lock()
 _idle: dict[PhysicsParams, list[ThrowSimulator]] = {}

@@ -7,6 +7,7 @@ not thread-safe; make one per thread (see :func:`throwing_env.batch.throw_batch`
 from __future__ import annotations
 
 import functools
+import math
 from dataclasses import dataclass, field
 
 import mujoco
@@ -109,8 +110,17 @@ _POWERS = np.array([(a, b, c) for a in range(4) for b in range(4 - a) for c in r
 
 def _features(poses: np.ndarray) -> np.ndarray:
     """Monomials of degree <= 3 of the planar pose ``(x, z, rot_y - 2)``, ``(K, 20)``."""
-    x, z, r = (np.power.outer(v, np.arange(4)) for v in (poses[:, 0], poses[:, 1], poses[:, 2] - 2.0))
+    x, z, r = (_powers(v) for v in (poses[:, 0], poses[:, 1], poses[:, 2] - 2.0))
     return x[:, _POWERS[0]] * z[:, _POWERS[1]] * r[:, _POWERS[2]]
+
+
+def _powers(v: np.ndarray) -> np.ndarray:
+    """``[1, v, v^2, v^3]`` ``(K, 4)``."""
+    out = np.empty((len(v), 4))
+    out[:, 0], out[:, 1] = 1.0, v
+    np.multiply(v, v, out=out[:, 2])
+    np.multiply(out[:, 2], v, out=out[:, 3])
+    return out
 
 
 @functools.cache
@@ -168,6 +178,8 @@ class ThrowSimulator:
         self._predict = ik_predictor(layout)
         self.q_start = start_configuration(layout)
         self.dt = self.model.opt.timestep
+        self._gravity = float(-self.model.opt.gravity[2])
+        self._ctrl_low, self._ctrl_high = self.model.actuator_ctrlrange.T.copy()
         self.force_limit = self.model.jnt_actfrcrange[[self.model.joint(n).id for n in ARM_JOINTS], 1]
         # Rollouts run on the calling thread (threads: one simulator each, throwing_env.batch).
         self._rollout = rollout.Rollout(nthread=0)
@@ -219,7 +231,8 @@ class ThrowSimulator:
         ``joint_damping``): without it the servo fights 1 Nm s/rad of friction with tracking
         error. A gap's other damping is not compensated."""
         ctrl = q_ref + ((self.gains.kv + MODELLED_JOINT_DAMPING) / self.gains.kp) * qd_ref
-        return np.clip(ctrl, self.model.actuator_ctrlrange[:, 0], self.model.actuator_ctrlrange[:, 1])
+        np.maximum(ctrl, self._ctrl_low, out=ctrl)
+        return np.minimum(ctrl, self._ctrl_high, out=ctrl)
 
     # ---------------------------------------------------------------- planning
     def plan(self, theta: np.ndarray, rng: np.random.Generator | None = None):
@@ -338,7 +351,8 @@ class ThrowSimulator:
 
     def _evaluate(self, states, q_ref, times, target, landing, velocity_ratio, ik_error, path, record, rng):
         """The one evaluation of rolled-out states, for single and batched throws alike."""
-        if not np.all(np.isfinite(states)) or np.abs(states[:, 1 + self._nq : -self._nsens]).max() > 1e3:
+        # A sum is finite iff every entry is (at these magnitudes): one fast reduction.
+        if not np.isfinite(states.sum()) or np.abs(states[:, 1 + self._nq : -self._nsens]).max() > 1e3:
             return _invalid_result(
                 "unstable", "the simulation diverged", velocity_ratio=velocity_ratio, ik_error=ik_error
             )
@@ -381,15 +395,15 @@ class ThrowSimulator:
     def _flight_steps(self, row: np.ndarray, target: np.ndarray) -> int:
         """Steps to roll next: to just past the ballistic crossing of the target height (or
         the floor) if the ball has left the cup, else ``SEGMENT``."""
-        (ball,), (vel,) = self._ball(row[None])
-        cup = row[len(row) - self._nsens :][:3]
-        if np.linalg.norm(ball - cup) < RELEASE_DISTANCE:
+        i, j, c = 1 + self.ids.ball_qpos, 1 + self._nq + self.ids.ball_dof, len(row) - self._nsens
+        x, y, z = row[i : i + 3].tolist()
+        cx, cy, cz = row[c : c + 3].tolist()
+        if (x - cx) ** 2 + (y - cy) ** 2 + (z - cz) ** 2 < RELEASE_DISTANCE**2:
             return SEGMENT
-        g = -self.model.opt.gravity[2]
-        height = target[1] if ball[2] >= target[1] else self.physics.ball_radius + 1e-3
-        fall = vel[2] ** 2 + 2.0 * g * (ball[2] - height)
-        t = (vel[2] + np.sqrt(max(fall, 0.0))) / g
-        return int(np.clip(np.ceil(t / self.dt) + 2, 1, SEGMENT))
+        vz = float(row[j + 2])
+        height = float(target[1]) if z >= target[1] else self.physics.ball_radius + 1e-3
+        t = (vz + math.sqrt(max(vz * vz + 2.0 * self._gravity * (z - height), 0.0))) / self._gravity
+        return min(max(math.ceil(t / self.dt) + 2, 1), SEGMENT)
 
     def rollout_rows(
         self, state: np.ndarray, ctrl: np.ndarray, out: np.ndarray, warmstart: np.ndarray | None = None
