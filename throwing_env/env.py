@@ -195,6 +195,9 @@ class TalosThrowEnv(gym.Env):
       in-loop latency, release variability, landing noise and a compliant stance.
       Planning: vectorised IK over all knots warm-started by a fitted predictor, knots every
       10 samples, batched execution, a vector entry point (``gym.make_vec``).
+      Same id, 2026-12-15: spaces, physics and reward unchanged; the rollout calls carry the
+      solver's warm start (a throw is one uninterrupted rollout; landings moved by <= 1e-12 m)
+      and the flight stops 1-3 steps after the landing, so ``n_physics_steps`` is ~8 % lower.
     """
 
     metadata = {"render_modes": ["rgb_array", "rgb_array_list", "human"], "render_fps": 30}
