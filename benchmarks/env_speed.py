@@ -11,9 +11,10 @@ with the env steps:
 ``throughput_ratio`` and ``throughput_ratio_replay`` are env throws per second over each;
 ``planning_fraction`` is the CDMP + IK + spline time over the env step time.
 
-``batch_speedup`` is the median, over rounds of 50 throws, of ``throw_batch``'s time with one
-thread over its time with ``workers`` threads, each round measured back to back (the
-quartiles and the ratio of the summed times come with it).
+``batch_speedup`` is the median, over rounds of ``--batch`` throws (default 100) per call, of
+``throw_batch``'s time with one thread over its time with ``workers`` threads, each round
+measured back to back (the quartiles and the ratio of the summed times come with it).
+``batch_throws_per_s_by_batch_size`` shows smaller calls.
 """
 
 from __future__ import annotations
@@ -32,6 +33,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--passes", type=int, default=4, help="passes over the throws for the batch speed-up (default 4)"
     )
+    parser.add_argument("--batch", type=int, default=100, help="throws per throw_batch call (default 100)")
 
 
 def valid_random_actions(n: int, seed: int) -> np.ndarray:
@@ -61,8 +63,8 @@ def run(args: argparse.Namespace) -> dict:
     import throwing_env  # noqa: F401  (registers the ids)
     from throwing_env.batch import throw_batch
 
-    if args.n < 1 or args.passes < 1:
-        raise ValueError(f"--n and --passes must be >= 1, got {args.n} and {args.passes}")
+    if min(args.n, args.passes, args.batch) < 1:
+        raise ValueError(f"--n, --passes and --batch must be >= 1, got {args.n}, {args.passes}, {args.batch}")
     actions = valid_random_actions(args.n, args.seed)
     env = gym.make("throwing/TalosThrow-v1")
     env.reset(seed=args.seed)
@@ -99,13 +101,13 @@ def run(args: argparse.Namespace) -> dict:
 
     workers = args.workers or os.cpu_count() or 1
     throw_batch(actions[:workers], targets[:workers], workers=workers)  # warm up
-    # One thread and `workers` threads alternated in calls of 50 throws, over `passes` passes
-    # of the actions: each round is a pair measured back to back, so a disturbance of the
-    # machine (a shared VM) that hits one round shows as an outlier that the median ignores.
+    # One thread and `workers` threads alternated in calls of `batch` throws, over `passes`
+    # passes of the actions: each round is a pair measured back to back, so a disturbance of
+    # the machine (a shared VM) that hits one round shows as an outlier that the median ignores.
     rounds = []
     for _ in range(args.passes):
-        for lo in range(0, args.n, 50):
-            part = slice(lo, lo + 50)
+        for lo in range(0, args.n, args.batch):
+            part = slice(lo, lo + args.batch)
             start = time.perf_counter()
             throw_batch(actions[part], targets[part], workers=1)
             single = time.perf_counter() - start

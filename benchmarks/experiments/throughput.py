@@ -31,7 +31,9 @@ def run(config: Config, out: Path, backend: str = "local", workers: int | None =
     from throwing_env.io import write_json_atomic
 
     start = time.perf_counter()
-    options = argparse.Namespace(n=config.env_throws, passes=config.env_passes, workers=workers, seed=0)
+    options = argparse.Namespace(
+        n=config.env_throws, passes=config.env_passes, batch=100, workers=workers, seed=0
+    )
     env = env_bench(options)
     folder = Path(tempfile.mkdtemp())
     try:
