@@ -99,3 +99,24 @@ def test_chunks_cover_the_batch_once_longest_first():
         assert all(len(c) <= FIRST_CHUNK for c in chunks[:workers])
         sizes = [len(c) for c in chunks[workers:]]
         assert sizes == sorted(sizes, reverse=True)  # guided: shrinking towards the end
+
+
+def test_an_error_in_a_worker_reaches_the_caller_and_stops_the_others(monkeypatch):
+    from throwing_env import batch
+    from throwing_env.throw import ThrowSimulator
+
+    original, calls = ThrowSimulator.execute_many, []
+
+    def failing(self, *args, **kwargs):
+        calls.append(1)
+        if len(calls) == 2:
+            raise RuntimeError("chunk failed")
+        return original(self, *args, **kwargs)
+
+    monkeypatch.setattr(ThrowSimulator, "execute_many", failing)
+    thetas = np.repeat(default_throw()[None].astype(float), 40, axis=0)
+    seen = []
+    with pytest.raises(RuntimeError, match="chunk failed"):
+        batch.throw_batch(thetas, np.tile([1.7, 0.5], (40, 1)), workers=2, progress=seen.append)
+    assert len(calls) < len(batch._chunks(np.arange(40), 2))  # the rest was never started
+    assert sum(seen) < 40

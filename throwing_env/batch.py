@@ -12,10 +12,10 @@ from __future__ import annotations
 
 import contextlib
 import os
+import queue
 import sys
 import threading
 from collections.abc import Callable, Iterator, Sequence
-from concurrent.futures import ThreadPoolExecutor, as_completed
 
 import numpy as np
 
@@ -125,22 +125,41 @@ def execute(
             for idx in chunks:
                 collect(idx, sims[0].execute_many(thetas[idx], targets[idx], [rngs[i] for i in idx]))
             return out
-        queue = iter(chunks)
-        take = threading.Lock()
+        pending, take, stop = iter(chunks), threading.Lock(), threading.Event()
+        finished: queue.Queue = queue.Queue()  # (chunk, results), an exception, or None: done
 
-        def work(sim: ThrowSimulator) -> list[tuple[np.ndarray, list[ThrowResult]]]:
-            done = []
-            while True:
-                with take:
-                    idx = next(queue, None)
-                if idx is None:
-                    return done
-                done.append((idx, sim.execute_many(thetas[idx], targets[idx], [rngs[i] for i in idx])))
+        def work(sim: ThrowSimulator) -> None:
+            try:
+                while not stop.is_set():
+                    with take:
+                        idx = next(pending, None)
+                    if idx is None:
+                        break
+                    finished.put((idx, sim.execute_many(thetas[idx], targets[idx], [rngs[i] for i in idx])))
+            except BaseException as error:  # handed to the caller, which raises it
+                stop.set()  # the other workers stop after their current chunk
+                finished.put(error)
+            finally:
+                finished.put(None)
 
-        with _short_switch_interval(), ThreadPoolExecutor(max_workers=workers) as pool:
-            for future in as_completed([pool.submit(work, sim) for sim in sims]):
-                for idx, results in future.result():
-                    collect(idx, results)
+        threads = [threading.Thread(target=work, args=(sim,), daemon=True) for sim in sims]
+        with _short_switch_interval():
+            for thread in threads:
+                thread.start()
+            try:
+                running = len(threads)
+                while running:
+                    item = finished.get()
+                    if item is None:
+                        running -= 1
+                    elif isinstance(item, BaseException):
+                        raise item
+                    else:
+                        collect(*item)  # progress on the calling thread, chunk by chunk
+            finally:  # after an error or Ctrl-C no worker starts another chunk
+                stop.set()
+                for thread in threads:
+                    thread.join()
     return out
 
 
