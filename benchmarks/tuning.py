@@ -80,20 +80,39 @@ def tune(
 
 
 def plot_sensitivity(path: Path, tuned: dict[str, dict[str, Any]], budget: int, title: str = "") -> Path:
-    """Score against the tuned scalar, one curve per space (or agent/space), the chosen values marked."""
+    """Score against the tuned scalar, the chosen values marked: one panel per agent (labels
+    ``"agent/space"``; plain space labels make one panel), one curve per space."""
     from benchmarks.plots import pyplot, save_figure
 
-    plt = pyplot()
-    fig, ax = plt.subplots(figsize=(6, 4))
+    groups: dict[str, dict[str, dict[str, Any]]] = {}
     for label, t in tuned.items():
-        x, y = np.array(t["sensitivity"]["value"]), np.array(t["sensitivity"]["mean_throws_to_hit"])
-        (line,) = ax.plot(x, y, "o-", label=f"{label} ({t['setting']} = {t['value']:.3g})")
-        ax.plot([t["value"]], [t["score"]], "*", ms=14, color=line.get_color())
-    ax.axhline(budget + 1, color="r", ls=":", label="no hit (budget + 1)")
-    ax.set_xscale("log")
-    ax.set_xlabel("tuned scalar (exploration in units of the data's spread)")
-    ax.set_ylabel("mean throws to the first hit, tuning targets")
-    ax.set_title(title or "sensitivity of the tuning")
-    ax.legend(fontsize=8)
+        agent, _, space = label.rpartition("/")
+        groups.setdefault(agent, {})[space] = t
+    plt = pyplot()
+    cols = min(3, len(groups))
+    rows = -(-len(groups) // cols)
+    fig, axes = plt.subplots(rows, cols, figsize=(4.8 * cols, 3.8 * rows), squeeze=False)
+    for ax in axes.flat[len(groups) :]:
+        ax.set_visible(False)
+    for ax, (agent, curves) in zip(axes.flat, groups.items(), strict=False):  # spare axes hidden
+        score_name = "mean throws to the first hit, tuning targets"
+        for space, t in curves.items():
+            x, y = np.array(t["sensitivity"]["value"]), np.array(t["sensitivity"]["mean_throws_to_hit"])
+            order = np.argsort(x)
+            (line,) = ax.plot(x[order], y[order], "o-", ms=3, label=f"{space} ({t['value']:.3g})")
+            ax.plot([t["value"]], [t["score"]], "*", ms=13, color=line.get_color())
+            score_name = t.get("score_name", score_name)
+        if "score_name" in next(iter(curves.values())):  # SB3: an error in m, 1000 = no landing
+            ax.set_yscale("log")
+        else:
+            ax.axhline(budget + 1, color="r", ls=":", label="no hit (budget + 1)")
+        ax.set_xscale("log")
+        ax.set_xlabel(f"tuned {next(iter(curves.values()))['setting']}")
+        ax.set_ylabel(score_name)
+        ax.set_title(agent or title or "sensitivity of the tuning")
+        ax.legend(fontsize=7)
+    if len(groups) > 1:
+        fig.suptitle(title)
+    fig.tight_layout()
     save_figure(fig, path)
     return path
