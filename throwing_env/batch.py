@@ -120,10 +120,13 @@ def execute(
         if progress is not None:
             progress(len(idx))
 
+    def throw(sim: ThrowSimulator, idx: np.ndarray) -> list[ThrowResult]:
+        return sim.execute_many(thetas[idx], targets[idx], [rngs[i] for i in idx])
+
     with simulators(physics, workers) as sims:
         if workers == 1:
             for idx in chunks:
-                collect(idx, sims[0].execute_many(thetas[idx], targets[idx], [rngs[i] for i in idx]))
+                collect(idx, throw(sims[0], idx))
             return out
         pending, take, stop = iter(chunks), threading.Lock(), threading.Event()
         finished: queue.Queue = queue.Queue()  # (chunk, results), an exception, or None: done
@@ -135,7 +138,7 @@ def execute(
                         idx = next(pending, None)
                     if idx is None:
                         break
-                    finished.put((idx, sim.execute_many(thetas[idx], targets[idx], [rngs[i] for i in idx])))
+                    finished.put((idx, throw(sim, idx)))
             except BaseException as error:  # handed to the caller, which raises it
                 stop.set()  # the other workers stop after their current chunk
                 finished.put(error)

@@ -186,6 +186,8 @@ class ThrowSimulator:
         self._datas = [mujoco.MjData(self.model)]
         self._nq, self._nv = self.model.nq, self.model.nv
         self._nsens = self.model.nsensordata  # rows: state, then sensordata (cup first)
+        # Row columns of the ball's position and linear velocity (a row starts with the time).
+        self._ball_columns = (1 + self.ids.ball_qpos, 1 + self._nq + self.ids.ball_dof)
         self.initial_state = self._settled_state()
         # Columns of a row (state, then sensordata) that executed_limits reads, and their limits.
         self._limit_columns = np.concatenate(
@@ -341,8 +343,8 @@ class ThrowSimulator:
     def finish(self, prepared: tuple, record: bool = False) -> list[ThrowResult]:
         """Simulate and evaluate what :meth:`prepare` planned."""
         results, runs, targets = prepared
-        simulated = self._simulate([r[1] for r in runs], targets[[r[0] for r in runs]], [r[4] for r in runs])
-        for (i, _, plan, velocity_ratio, _, rng), (states, landing) in zip(runs, simulated, strict=True):
+        for i, ctrl, plan, velocity_ratio, start, rng in runs:
+            states, landing = self._simulate_one(ctrl, targets[i], start)
             times, q_ref, _, ik_error, path = plan
             results[i] = self._evaluate(
                 states, q_ref, times, targets[i], landing, velocity_ratio, ik_error, path, record, rng
@@ -357,12 +359,6 @@ class ThrowSimulator:
                 "unstable", "the simulation diverged", velocity_ratio=velocity_ratio, ik_error=ik_error
             )
         return self._result(states, q_ref, times, target, landing, ik_error, path, record, rng)
-
-    def _simulate(
-        self, ctrls: list[np.ndarray], targets: np.ndarray, starts: list[np.ndarray]
-    ) -> list[tuple[np.ndarray, tuple | None]]:
-        """:meth:`_simulate_one` for each throw."""
-        return [self._simulate_one(c, t, s) for c, t, s in zip(ctrls, targets, starts, strict=True)]
 
     def _simulate_one(self, ctrl: np.ndarray, target: np.ndarray, start: np.ndarray):
         """Roll out a throw's swing and then its held end pose until its ball comes down:
@@ -395,7 +391,7 @@ class ThrowSimulator:
     def _flight_steps(self, row: np.ndarray, target: np.ndarray) -> int:
         """Steps to roll next: to just past the ballistic crossing of the target height (or
         the floor) if the ball has left the cup, else ``SEGMENT``."""
-        i, j, c = 1 + self.ids.ball_qpos, 1 + self._nq + self.ids.ball_dof, len(row) - self._nsens
+        (i, j), c = self._ball_columns, len(row) - self._nsens
         x, y, z = row[i : i + 3].tolist()
         cx, cy, cz = row[c : c + 3].tolist()
         if (x - cx) ** 2 + (y - cy) ** 2 + (z - cz) ** 2 < RELEASE_DISTANCE**2:
@@ -432,8 +428,8 @@ class ThrowSimulator:
         return self._datas[0].qacc_warmstart.copy()
 
     def _ball(self, states: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        i = 1 + self.ids.ball_qpos
-        j = 1 + self._nq + self.ids.ball_dof
+        """Ball position and linear velocity ``(T, 3)`` each, views into rows."""
+        i, j = self._ball_columns
         return states[:, i : i + 3], states[:, j : j + 3]
 
     def _find_landing(self, states: np.ndarray, target: np.ndarray) -> tuple[int, float] | None:
@@ -442,7 +438,8 @@ class ThrowSimulator:
         :meth:`_result`: a ball that never left the cup cannot come down through the height."""
         height = target[1]
         floor = self.physics.ball_radius + 1e-3
-        if len(states) < 2 or states[1:, 3 + self.ids.ball_qpos].min() >= max(height, floor):  # common
+        height_column = self._ball_columns[0] + 2
+        if len(states) < 2 or states[1:, height_column].min() >= max(height, floor):  # the common case
             return None
         ball, vel = self._ball(states)
         down = (vel[1:, 2] < 0) & (ball[:-1, 2] >= height) & (ball[1:, 2] < height)

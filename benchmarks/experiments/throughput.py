@@ -16,6 +16,8 @@ class Config:
     """Throws of the env benchmark (``bench env --n``)."""
     env_passes: int = 4
     """Its passes for the batch speed-up (``bench env --passes``)."""
+    env_batch: int = 100
+    """Throws per ``throw_batch`` call in those passes (``bench env --batch``)."""
     n_ae: int = 800
     """Throws in the timed D_AE build (the full build is 800)."""
 
@@ -32,7 +34,7 @@ def run(config: Config, out: Path, backend: str = "local", workers: int | None =
 
     start = time.perf_counter()
     options = argparse.Namespace(
-        n=config.env_throws, passes=config.env_passes, batch=100, workers=workers, seed=0
+        n=config.env_throws, passes=config.env_passes, batch=config.env_batch, workers=workers, seed=0
     )
     env = env_bench(options)
     folder = Path(tempfile.mkdtemp())
