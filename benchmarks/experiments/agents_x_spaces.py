@@ -51,8 +51,10 @@ class Config:
     agents: tuple[str, ...] = ("power", "cmaes", "ppo", "sac", "td3")
     """Any names ``agents.names()`` knows (registered and entry-point agents included)."""
     spaces: tuple[str, ...] = SPACES
-    sb3_spaces: tuple[str, ...] = STEP_SPACES
-    """Step-based spaces, for the SB3 agents only."""
+    sb3_spaces: tuple[str, ...] = ()
+    """Step-based spaces (``STEP_SPACES``), for the SB3 agents only. Empty by default: with
+    ``limits="penalize"`` a step-based throw runs its whole episode, so the 9 trainings per
+    cell cost hours; ``bench step-vs-episodic`` compares them at its own budgets."""
     n_targets: int = 25
     n_seeds: int = 4
     budget: int = 60
