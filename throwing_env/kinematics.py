@@ -26,6 +26,22 @@ from scipy.linalg.lapack import dposv
 
 from throwing_env.robot import ARM_JOINTS, talos_urdf_path
 
+try:  # LAPACK's gesv as numpy's own gufunc, for stacks of 6 x 6 systems: np.linalg.solve's
+    # Python-side checks cost as much again as the solves at this size.
+    from numpy.linalg._umath_linalg import solve as _gesv
+except ImportError:  # pragma: no cover - a numpy without it
+    _gesv = None
+
+
+def _solve_stack(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``np.linalg.solve`` for a stack ``(K, 6, 6)``, ``(K, 6, 1)`` (a singular system gives
+    non-finite rows instead of raising; :func:`solve_many` reports them as unreached)."""
+    if _gesv is None:  # pragma: no cover
+        return np.linalg.solve(a, b)
+    with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
+        return _gesv(a, b, signature="dd->d")
+
+
 HAND_FRAME = "gripper_left_base_link"
 
 
@@ -159,6 +175,9 @@ class ArmChain:
         self.lower = model.lowerPositionLimit.copy()
         self.upper = model.upperPositionLimit.copy()
         self._unit = np.eye(3)[self.axis_index][:, :, None]  # (7, 3, 1) joint axes, local frames
+        # The last joint's three matrices times the hand placement: the hand frame of a batch
+        # is then one (K, 4, 4) product on the sixth joint's frames.
+        self._affine_hand = (self._affine[-1].reshape(3, 4, 4) @ self.hand).reshape(3, 16)
 
     def forward(self, q: np.ndarray, jacobian: bool = False):
         """Hand position ``(K, 3)`` and rotation ``(K, 3, 3)`` in ``base_link`` for ``q``
@@ -175,42 +194,52 @@ class ArmChain:
         n, k = len(self.axis_index), len(q)
         trig = np.empty((n, k, 3))
         trig[..., 0] = 1.0
-        trig[..., 1] = np.cos(q).T
-        trig[..., 2] = np.sin(q).T
+        np.cos(q.T, out=trig[..., 1])
+        np.sin(q.T, out=trig[..., 2])
         local = (trig @ self._affine).reshape(n, k, 4, 4)
         frames = np.empty_like(local)
         frames[0] = local[0]
         for j in range(1, n):
             np.matmul(frames[j - 1], local[j], out=frames[j])
-        hand = frames[-1] @ self.hand
+        hand = frames[-2] @ (trig[-1] @ self._affine_hand).reshape(k, 4, 4)
         return frames, hand[:, :3, 3], hand[:, :3, :3]
 
     def jacobian(self, frames: np.ndarray, hand_pos: np.ndarray) -> np.ndarray:
         """The hand Jacobian ``(K, 6, 7)`` from :meth:`frames` (any subset of its rows)."""
         n, k = frames.shape[:2]
-        axes = frames[np.arange(n), :, :3, self.axis_index]  # (7, K, 3)
-        r = hand_pos - frames[:, :, :3, 3]  # from each joint origin to the hand
-        out = np.empty((n, k, 6))
-        out[..., 0] = axes[..., 1] * r[..., 2] - axes[..., 2] * r[..., 1]  # axis x r
-        out[..., 1] = axes[..., 2] * r[..., 0] - axes[..., 0] * r[..., 2]
-        out[..., 2] = axes[..., 0] * r[..., 1] - axes[..., 1] * r[..., 0]
-        out[..., 3:] = axes
-        return out.transpose(1, 2, 0)
+        # Joint-major, batch-last views: every product below runs on contiguous (7, K) rows.
+        ft = frames.transpose(2, 3, 0, 1)  # (4, 4, 7, K)
+        axes = np.empty((3, n, k))
+        for j, a in enumerate(self.axis_index):
+            axes[:, j] = ft[:3, a, j]
+        r = hand_pos.T[:, None, :] - ft[:3, 3]  # (3, 7, K): joint origins to the hand
+        out = np.empty((6, n, k))
+        np.subtract(axes[1] * r[2], axes[2] * r[1], out=out[0])  # axis x r
+        np.subtract(axes[2] * r[0], axes[0] * r[2], out=out[1])
+        np.subtract(axes[0] * r[1], axes[1] * r[0], out=out[2])
+        out[3:] = axes
+        return out.transpose(2, 0, 1).copy()  # (K, 6, 7), contiguous for the solver's products
 
 
 def log3(rotation: np.ndarray) -> np.ndarray:
     """Rotation vectors ``(..., 3)`` of rotation matrices ``(..., 3, 3)`` (pinocchio's log3,
     vectorised; exact away from a half turn, where the planner's errors never are)."""
     r = rotation
-    cos = np.clip(0.5 * (r[..., 0, 0] + r[..., 1, 1] + r[..., 2, 2] - 1.0), -1.0, 1.0)
-    angle = np.arccos(cos)
-    skew = np.stack(
-        [r[..., 2, 1] - r[..., 1, 2], r[..., 0, 2] - r[..., 2, 0], r[..., 1, 0] - r[..., 0, 1]], -1
-    )
+    cos = 0.5 * (r[..., 0, 0] + r[..., 1, 1] + r[..., 2, 2] - 1.0)
+    # np.clip's Python wrapper costs more than the arithmetic here: the two ufuncs directly.
+    angle = np.arccos(np.minimum(np.maximum(cos, -1.0, out=cos), 1.0, out=cos))
+    out = np.empty(r.shape[:-1])
+    np.subtract(r[..., 2, 1], r[..., 1, 2], out=out[..., 0])
+    np.subtract(r[..., 0, 2], r[..., 2, 0], out=out[..., 1])
+    np.subtract(r[..., 1, 0], r[..., 0, 1], out=out[..., 2])
     sin = np.sin(angle)
     small = sin < 1e-9
-    factor = np.where(small, 0.5 + angle**2 / 12.0, angle / (2.0 * np.where(small, 1.0, sin)))
-    return factor[..., None] * skew
+    if small.any():
+        factor = np.where(small, 0.5 + angle**2 / 12.0, angle / (2.0 * np.where(small, 1.0, sin)))
+    else:
+        factor = angle / (2.0 * sin)
+    out *= factor[..., None]
+    return out
 
 
 def solve_many(
@@ -236,31 +265,42 @@ def solve_many(
     n = len(q)
     pe, oe = np.empty(n), np.empty(n)
     # The rows still iterating, with their targets and q (subsets taken only when rows stop).
-    active, qa, pos, rot = np.arange(n), q.copy(), position, rotation
+    # The orientation error is log3(R_target R^T) = -log3(R R_target^T), with R_target^T
+    # transposed once here.
+    active, qa, pos = np.arange(n), q.copy(), position
+    rot_t = np.ascontiguousarray(np.swapaxes(rotation, -1, -2))
     step = np.full(n, np.inf)
     step_tol = tol if step_tol is None else step_tol
     eye = ik.damping * np.eye(6)
     for it in range(max_iters + 1):
         frames, p, r = chain.frames(qa)
-        err = np.empty((len(active), 6))
-        err[:, :3] = pos - p
-        err[:, 3:] = log3(rot @ np.swapaxes(r, -1, -2))
-        pe_a, oe_a = np.linalg.norm(err[:, :3], axis=-1), np.linalg.norm(err[:, 3:], axis=-1)
+        err = np.empty((len(active), 2, 3))
+        np.subtract(pos, p, out=err[:, 0])
+        err[:, 1] = log3(r @ rot_t)
+        np.negative(err[:, 1], out=err[:, 1])
+        norms = np.sqrt(np.add.reduce(err * err, axis=-1))  # np.linalg.norm, without its wrapper
+        pe_a, oe_a = norms[:, 0], norms[:, 1]
         pe[active], oe[active] = pe_a, oe_a
         todo = (pe_a >= tol) | (oe_a >= tol) | (step >= step_tol)
         if it >= give_up[0]:
             todo &= (pe_a < give_up[1]) & (oe_a < give_up[1])
         if it == max_iters or not todo.any():
             break
-        if not todo.all():  # only the poses that step again need a Jacobian
-            active, qa, pos, rot, err = active[todo], qa[todo], pos[todo], rot[todo], err[todo]
-            frames, p = frames[:, todo], p[todo]
         jac = chain.jacobian(frames, p)
+        err = err.reshape(-1, 6)
+        if not todo.all():  # only the poses that step again go on
+            active, qa, pos, rot_t = active[todo], qa[todo], pos[todo], rot_t[todo]
+            err, jac = err[todo], jac[todo]
         pull = ik.mid - qa
-        jwt = np.swapaxes(jac * ik.inv_weight, -1, -2)  # (J H^-1)^T, as in ArmIK.step
-        x = np.linalg.solve(jac @ jwt + eye, (err - (jac @ pull[..., None])[..., 0])[..., None])
-        q_next = np.clip(qa + pull + (jwt @ x)[..., 0], ik.lower, ik.upper)
-        step = np.abs(q_next - qa).max(axis=-1)
+        # (J H^-1)^T, as in ArmIK.step; contiguous, as the stacked products run 3 x faster on it
+        jwt = np.swapaxes(jac * ik.inv_weight, -1, -2).copy()
+        x = _solve_stack(jac @ jwt + eye, (err - (jac @ pull[..., None])[..., 0])[..., None])
+        q_next = qa + pull + (jwt @ x)[..., 0]
+        np.minimum(np.maximum(q_next, ik.lower, out=q_next), ik.upper, out=q_next)  # np.clip
+        step = np.maximum.reduce(np.abs(q_next - qa), axis=-1)
         qa = q_next
         q[active] = qa
+    # A singular step (NaN) never counts as reached.
+    unreached = ~(np.isfinite(pe) & np.isfinite(oe))
+    pe[unreached] = oe[unreached] = np.inf
     return q, pe, oe

@@ -229,20 +229,22 @@ class Planner:
             paths.append(path)
             knots.append(k)
         out: list = [None] * len(thetas)
-        for i, k in enumerate(knots):
-            far = np.linalg.norm(self.frame(k)[0] - self._shoulder, axis=1) > self._reach
-            if far.any():
-                j = int(np.argmax(far))
-                out[i] = Invalid(
-                    "ik_failure", f"pose at t = {j * KNOT_INTERVAL:.3f} s beyond the arm's reach"
-                )
-        todo = [i for i in range(len(thetas)) if out[i] is None]
-        paths, knots = [paths[i] for i in todo], [knots[i] for i in todo]
-        if not todo:
-            return out
+        # The knot frames of every throw at once; a throw out of reach is dropped from them.
         bounds = np.cumsum([0] + [len(k) for k in knots])
         poses = np.concatenate(knots)
         position, rotation = self.frame(poses)
+        far = np.linalg.norm(position - self._shoulder, axis=1) > self._reach
+        for i in np.unique(np.searchsorted(bounds, np.flatnonzero(far), side="right") - 1):
+            j = int(np.argmax(far[bounds[i] : bounds[i + 1]]))
+            out[i] = Invalid("ik_failure", f"pose at t = {j * KNOT_INTERVAL:.3f} s beyond the arm's reach")
+        todo = [i for i in range(len(thetas)) if out[i] is None]
+        if not todo:
+            return out
+        if len(todo) < len(thetas):
+            rows = np.concatenate([np.arange(bounds[i], bounds[i + 1]) for i in todo])
+            poses, position, rotation = poses[rows], position[rows], rotation[rows]
+            paths, knots = [paths[i] for i in todo], [knots[i] for i in todo]
+            bounds = np.cumsum([0] + [len(k) for k in knots])
         q, pos_err, rot_err = solve_many(
             self.ik,
             self.chain,
