@@ -138,6 +138,12 @@ def test_quick_experiments_write_results(name, tmp_path):
         assert {e["space"] for e in tuned} == {"cdmp", "cdmp_cov", "pca", "latent"}
     if name == "agents-x-spaces":  # the step-based joint column, for the SB3 agents only
         assert "joint" in summary["table"]["ppo"] and "joint" not in summary["table"]["power"]
+        quick = EXPERIMENTS_CONFIG(name)
+        for agent in ("power", "cmaes"):  # each space against CDMP, targets as the unit
+            paired = summary["table"][agent]["paired"]
+            assert set(paired) == {f"{s}_vs_cdmp" for s in quick.spaces[1:]}
+            for p in paired.values():
+                assert p["targets_better"] + p["targets_tied"] + p["targets_worse"] == quick.n_targets
         for entry in summary["table"]["ppo"].values():  # whether any tuning trial landed, stated
             assert entry["tuned"]["tuning_landed"] == (entry["tuned"]["score"] < 1e3)
         # The reality-gap scenario: every run starts from the simulation GPR's throw, in every space.

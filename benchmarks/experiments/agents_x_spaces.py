@@ -298,6 +298,7 @@ def run(config: Config, out: Path, backend: str = "local", workers: int | None =
             pairs = [(s, config.spaces[0]) for s in config.spaces[1:]] or [(config.spaces[0],) * 2]
             summary = protocol_summary(runs, config.budget, pairs)
             table[agent] = {s: _space_entry(summary, s) for s in config.spaces}
+            table[agent]["paired"] = summary["paired"]  # the main test: targets as the unit
             table[agent]["tests"] = summary["tests"]
             for s in config.spaces:
                 iqm = summary["iqm"][s]
@@ -338,10 +339,12 @@ def run(config: Config, out: Path, backend: str = "local", workers: int | None =
         write_csv(out / f"{NAME}-runs.csv", run_rows)
     from benchmarks.tuning import plot_sensitivity
 
-    tuned = {f"{a}/{s}": e["tuned"] for a in config.agents for s, e in table[a].items() if s != "tests"}
+    not_spaces = ("tests", "paired")
+    spaces_of = {a: {s: e for s, e in table[a].items() if s not in not_spaces} for a in config.agents}
+    tuned = {f"{a}/{s}": e["tuned"] for a in config.agents for s, e in spaces_of[a].items()}
     from benchmarks.tuned_defaults import write_tuned
 
-    by_agent = {a: {s: e["tuned"] for s, e in table[a].items() if s != "tests"} for a in config.agents}
+    by_agent = {a: {s: e["tuned"] for s, e in spaces_of[a].items()} for a in config.agents}
     write_tuned(out / "tuned-defaults.json", by_agent, config.env, f"bench {NAME}")
     plot_sensitivity(out / f"{NAME}-tuning.png", tuned, config.budget, NAME)
     return write_summary(out, NAME, summary)
