@@ -26,7 +26,7 @@ EXPERIMENT_HELP = {
     "ae-grid": "autoencoder error vs training size and latent dimension (paper Figure 5)",
     "latent-vs-cdmp": "PoWER in the CDMP space vs the AE latent space (paper Figures 6, 7 top)",
     "sim-vs-generalised": "PoWER in AE_s vs AE_g latent spaces on the reality gap (Figures 7 bottom, 9)",
-    "agents-x-spaces": "PoWER, CMA-ES, PPO, SAC, TD3 across the CDMP, whitened CDMP, AE, PCA, residual spaces",
+    "agents-x-spaces": "PoWER, CMA-ES, PPO, SAC, TD3 in the CDMP, whitened CDMP, AE, PCA, residual spaces",
     "step-vs-episodic": "PPO, SAC learning curves in throws: step-based joint control vs the AE latent space",
     "throughput": "env throughput, database build and codec training times on this machine",
 }
