@@ -15,6 +15,12 @@ with the env steps:
 ``throw_batch``'s time with one thread over its time with ``workers`` threads, each round
 measured back to back (the quartiles and the ratio of the summed times come with it).
 ``batch_throws_per_s_by_batch_size`` shows smaller calls.
+
+``physics_batch_speedup`` is the machine's own ceiling for ``batch_speedup``: the same throws'
+physics alone (their own controls, from their own start states, padded to one length), one
+``mujoco.rollout`` call on one thread against one on ``workers`` threads, the median over
+``passes`` pairs. No planning, no Python: what the cores give when they share nothing but the
+machine.
 """
 
 from __future__ import annotations
@@ -78,7 +84,7 @@ def run(args: argparse.Namespace) -> dict:
     # Env steps interleaved with their physics floors (the same number of mj_step calls in
     # one rollout, controls precomputed), so that a load change on a shared machine hits all.
     t_env = t_floor = t_replay = t_plan = 0.0
-    steps = []
+    steps, own_controls = [], []
     for action, target in zip(actions, targets, strict=True):
         env.reset(options={"target": target})
         start = time.perf_counter()
@@ -93,6 +99,7 @@ def run(args: argparse.Namespace) -> dict:
         _, q_ref, qd_ref, *_ = sim.plan(np.asarray(action, dtype=float))
         t_plan += time.perf_counter() - start
         own = sim.controls(q_ref, qd_ref)[: steps[-1]]
+        own_controls.append(own)
         ctrl[0, : len(own)] = own
         ctrl[0, len(own) :] = own[-1]
         start = time.perf_counter()
@@ -117,6 +124,7 @@ def run(args: argparse.Namespace) -> dict:
     rounds = np.array(rounds)
     speedups = rounds[:, 0] / rounds[:, 1]
     t_single, t_batch, n_rounds = rounds.sum(axis=0)
+    physics_speedup = _physics_speedup(sim, own_controls, workers, args.passes)
     n = args.n
     by_size = {}
     for size in (1, 4, 16, 64):
@@ -142,4 +150,29 @@ def run(args: argparse.Namespace) -> dict:
         "batch_speedup_quartiles": np.percentile(speedups, [25, 75]).tolist(),
         "batch_rounds": len(rounds),
         "batch_throws_per_s_by_batch_size": by_size,
+        "physics_batch_speedup": physics_speedup,
     }
+
+
+def _physics_speedup(sim, controls: list[np.ndarray], workers: int, passes: int) -> float:
+    """Median over ``passes`` pairs of one rollout of every throw's own controls on one thread
+    over the same rollout on ``workers`` threads (``physics_batch_speedup``)."""
+    import mujoco
+
+    length = max(len(c) for c in controls)
+    ctrl = np.stack([np.concatenate([c, np.repeat(c[-1:], length - len(c), 0)]) for c in controls])
+    state = np.repeat(sim.initial_state[None], len(ctrl), 0)
+    models = [sim.model] * len(ctrl)  # skip_checks: one model per trajectory, no broadcasting
+    runners = {
+        k: (mujoco.rollout.Rollout(nthread=k if k > 1 else 0), [mujoco.MjData(sim.model) for _ in range(k)])
+        for k in (1, workers)
+    }
+    ratios = []
+    for _ in range(passes):
+        times = {}
+        for k, (runner, datas) in runners.items():
+            start = time.perf_counter()
+            runner.rollout(models, datas, state, ctrl, nstep=length, skip_checks=True)
+            times[k] = time.perf_counter() - start
+        ratios.append(times[1] / times[workers])
+    return float(np.median(ratios))

@@ -92,7 +92,8 @@ def test_quick_experiments_write_results(name, tmp_path):
         assert (tmp_path / f"{name}.csv").exists()
     else:  # both floors and the batch rounds, each measured in this one run
         env = summary["env"]
-        for key in ("throughput_ratio", "throughput_ratio_replay", "planning_fraction", "batch_speedup"):
+        keys = ("throughput_ratio", "throughput_ratio_replay", "planning_fraction", "batch_speedup")
+        for key in (*keys, "physics_batch_speedup"):
             assert 0 < env[key] < 10, key
         assert env["replay_floor_throws_per_s"] > 0 and env["physics_floor_throws_per_s"] > 0
         lo, hi = env["batch_speedup_quartiles"]
