@@ -126,9 +126,13 @@ def run_cell(cell: dict) -> dict:
         from benchmarks.protocol import run_cell as protocol_run
 
         return protocol_run(cell)
+    import torch
+
     import agents
     from benchmarks.spaces import make_space
 
+    # One thread: the networks are tiny, so more threads only spin (badly so on a busy machine).
+    torch.set_num_threads(1)
     env = make_space(cell["space"], cell["env"])
     step_based = cell["space"] in STEP_SPACES
     settings = dict(cell.get("settings", {}), **({"step_based": True} if step_based else {}))
