@@ -185,6 +185,31 @@ def data_units(
     return initial_in_space(env, theta0, (1.0, 0.3)), exploration_scale(env, scale_data)
 
 
+def train_sb3(cell: dict[str, Any]):
+    """One SB3 training run of a cell (``agent``, ``space``, ``env``, ``seed``, ``budget``,
+    ``settings``; on one-step spaces also ``first``, ``first_codec``, ``scale_data``): in data
+    units (:func:`data_units`) on a one-step space, on the step-based twin otherwise. Returns
+    the agent's history (its ``extra["evaluation"]`` holds the grid evaluation)."""
+    import torch
+
+    import agents
+    from benchmarks.spaces import STEP_SPACES, make_space
+
+    # One thread: the networks are tiny, so more threads only spin (badly so on a busy machine).
+    torch.set_num_threads(1)
+    env = make_space(cell["space"], cell["env"])
+    step_based = cell["space"] in STEP_SPACES
+    settings = dict(cell.get("settings", {}), **({"step_based": True} if step_based else {}))
+    initial = scale = None
+    if not step_based:
+        initial, scale = data_units(
+            cell["space"], cell["env"], cell["first"], cell["first_codec"], cell["scale_data"]
+        )
+    return agents.make(cell["agent"], **settings).run(
+        env, cell["budget"], seed=cell["seed"], initial=initial, scale=scale
+    )
+
+
 def run_agent(agent, env: gym.Env, budget: int, seed: int, target, initial, scale, progress=None):
     """``agent.run`` with ``scale`` where the agent takes it (agents written before it may not)."""
     kwargs: dict[str, Any] = {"seed": seed, "target": target, "initial": initial, "progress": progress}

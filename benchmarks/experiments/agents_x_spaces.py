@@ -126,26 +126,9 @@ def run_cell(cell: dict) -> dict:
         from benchmarks.protocol import run_cell as protocol_run
 
         return protocol_run(cell)
-    import torch
+    from benchmarks.protocol import train_sb3
 
-    import agents
-    from benchmarks.spaces import make_space
-
-    # One thread: the networks are tiny, so more threads only spin (badly so on a busy machine).
-    torch.set_num_threads(1)
-    env = make_space(cell["space"], cell["env"])
-    step_based = cell["space"] in STEP_SPACES
-    settings = dict(cell.get("settings", {}), **({"step_based": True} if step_based else {}))
-    initial = scale = None
-    if not step_based:  # data units around the protocol's first throw
-        from benchmarks.protocol import data_units
-
-        initial, scale = data_units(
-            cell["space"], cell["env"], cell["first"], cell["first_codec"], cell["scale_data"]
-        )
-    history = agents.make(cell["agent"], **settings).run(
-        env, cell["budget"], seed=cell["seed"], initial=initial, scale=scale
-    )
+    history = train_sb3(cell)
     ev = history.extra["evaluation"]
     return {
         "grid_hit_rate": ev["grid_hit_rate"],

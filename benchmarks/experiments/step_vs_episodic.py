@@ -121,27 +121,10 @@ def sb3_cell(agent: str, space: str, config: Config, seed: int, settings: dict, 
 
 def run_cell(cell: dict) -> dict:
     """Train, evaluate at the checkpoints (``settings["eval_at"]``) and at the end."""
-    import torch
+    from benchmarks.protocol import train_sb3
 
-    import agents
-    from benchmarks.spaces import make_space
-
-    # One thread: the networks are tiny, so more threads only spin (badly so on a busy machine).
-    torch.set_num_threads(1)
-    env = make_space(cell["space"], cell["env"])
-    step_based = cell["space"] in STEP_SPACES
-    settings = dict(cell["settings"], **({"step_based": True} if step_based else {}))
-    initial = scale = None
-    if not step_based:  # data units around the protocol's first throw (as agents-x-spaces)
-        from benchmarks.protocol import data_units
-
-        initial, scale = data_units(
-            cell["space"], cell["env"], cell["first"], cell["first_codec"], cell["scale_data"]
-        )
     start = time.perf_counter()
-    history = agents.make(cell["agent"], **settings).run(
-        env, cell["budget"], seed=cell["seed"], initial=initial, scale=scale
-    )
+    history = train_sb3(cell)
     ev = history.extra["evaluation"]
     n = len(ev["grid_targets"])
     errors = np.asarray(history.errors, dtype=float)
