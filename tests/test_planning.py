@@ -145,8 +145,11 @@ def test_tracking_between_knots_within_1mm_and_a_tenth_of_a_degree(sim):
 
 
 def test_plan_is_deterministic_and_batch_independent(sim):
-    thetas = np.vstack([default_throw()[None], _random_thetas(4, 4)])
+    far = default_throw().copy()
+    far[: DEFAULT_LAYOUT.n_basis] += 3000.0  # x weights: the path leaves the arm's reach
+    thetas = np.vstack([default_throw()[None], far[None], _random_thetas(4, 4)])
     together = sim.plan_many(thetas, [None] * len(thetas))
+    assert "beyond the arm's reach" in str(together[1])  # dropped from the batch's IK solve
     for theta, plan in zip(thetas, together, strict=True):
         alone = sim.plan_many(theta[None], [None])[0]
         if isinstance(plan, Exception):

@@ -174,7 +174,6 @@ class ArmChain:
         self.hand[:3, :3], self.hand[:3, 3] = placement.rotation, placement.translation
         self.lower = model.lowerPositionLimit.copy()
         self.upper = model.upperPositionLimit.copy()
-        self._unit = np.eye(3)[self.axis_index][:, :, None]  # (7, 3, 1) joint axes, local frames
         # The last joint's three matrices times the hand placement: the hand frame of a batch
         # is then one (K, 4, 4) product on the sixth joint's frames.
         self._affine_hand = (self._affine[-1].reshape(3, 4, 4) @ self.hand).reshape(3, 16)

@@ -234,9 +234,12 @@ class Planner:
         poses = np.concatenate(knots)
         position, rotation = self.frame(poses)
         far = np.linalg.norm(position - self._shoulder, axis=1) > self._reach
-        for i in np.unique(np.searchsorted(bounds, np.flatnonzero(far), side="right") - 1):
-            j = int(np.argmax(far[bounds[i] : bounds[i + 1]]))
-            out[i] = Invalid("ik_failure", f"pose at t = {j * KNOT_INTERVAL:.3f} s beyond the arm's reach")
+        for i in range(len(knots)):
+            beyond = far[bounds[i] : bounds[i + 1]]
+            if beyond.any():
+                j = int(np.argmax(beyond))
+                detail = f"pose at t = {j * KNOT_INTERVAL:.3f} s beyond the arm's reach"
+                out[i] = Invalid("ik_failure", detail)
         todo = [i for i in range(len(thetas)) if out[i] is None]
         if not todo:
             return out
