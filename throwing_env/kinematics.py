@@ -208,9 +208,7 @@ class ArmChain:
         n, k = frames.shape[:2]
         # Joint-major, batch-last views: every product below runs on contiguous (7, K) rows.
         ft = frames.transpose(2, 3, 0, 1)  # (4, 4, 7, K)
-        axes = np.empty((3, n, k))
-        for j, a in enumerate(self.axis_index):
-            axes[:, j] = ft[:3, a, j]
+        axes = ft[:3, self.axis_index, np.arange(n)]  # (3, 7, K): each joint's own axis column
         r = hand_pos.T[:, None, :] - ft[:3, 3]  # (3, 7, K): joint origins to the hand
         out = np.empty((6, n, k))
         np.subtract(axes[1] * r[2], axes[2] * r[1], out=out[0])  # axis x r
