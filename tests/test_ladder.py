@@ -107,24 +107,48 @@ def test_sb3_action_map_in_data_units():
         ActionMap(space, centre=[np.nan, 0, 0], step=[1, 1, 1])
 
 
-@pytest.mark.parametrize("name", ["ppo", "sac"])
+@pytest.mark.parametrize("name", ["ppo", "sac", "td3"])
 def test_sb3_starts_at_the_first_throw_with_the_given_exploration(name):
     """In data units the untrained policy's throws scatter around ``initial`` with the
-    ``exploration`` std (in units of ``scale``), as an episodic agent's first samples do."""
+    ``exploration`` std (in units of ``scale``), as an episodic agent's first samples do: for
+    SAC and TD3 too (their warm-up throws come from the policy, not from the whole box)."""
     env = QuadraticThrowEnv(dim=4)
     initial, scale = np.array([0.3, -0.2, 0.1, 0.0]), np.full(4, 0.5)
-    budget = 40  # SAC's first throws (warm-up) are uniform in its [-1, 1] box
-    warm_up = {"learning_starts": 400} if name == "sac" else {}
-    agent = agents.make(name, exploration=0.2, algo_kwargs=warm_up)
-    h = agent.run(env, budget, seed=0, initial=initial, scale=scale)
+    # A negligible learning rate: SAC and TD3 update from the first throw, and these throws
+    # should show the initial policy, not the toy's pull towards its optimum.
+    agent = agents.make(name, exploration=0.2, learning_rate=1e-9)
+    h = agent.run(env, 40, seed=0, initial=initial, scale=scale)
     thrown = np.array(h.actions)
     assert np.all(np.abs(thrown - initial) <= 3.0 * 0.5 + 1e-6)  # reach x scale
-    if name == "ppo":  # Gaussian policy, std exploration / reach in [-1, 1]: 0.2 x scale in the env
-        spread = np.std(thrown - initial, axis=0)
-        assert np.all((spread > 0.05) & (spread < 0.2))
-        np.testing.assert_allclose(np.mean(thrown, axis=0), initial, atol=0.06)
+    # std exploration / reach in [-1, 1]: 0.2 x scale = 0.1 in the env
+    spread = np.std(thrown - initial, axis=0)
+    assert np.all((spread > 0.05) & (spread < 0.2)), spread
+    np.testing.assert_allclose(np.mean(thrown, axis=0), initial, atol=0.06)
     with pytest.raises(ValueError, match="exploration must be > 0"):
         agents.make(name, exploration=0.0)
+
+
+@pytest.mark.parametrize("name", ["sac", "td3"])
+def test_sb3_off_policy_untrained_mean_is_the_first_throw(name):
+    """SAC's and TD3's actor heads are zeroed in data units: the untrained deterministic
+    policy throws exactly ``initial`` at every target (SB3's own initialisation is ~0.25 of the
+    data's spread off per coordinate)."""
+    import gymnasium as gym
+    import stable_baselines3 as sb3
+
+    from agents.sb3.sb3 import _start_at_first_throw
+
+    env = gym.wrappers.RescaleAction(QuadraticThrowEnv(dim=6), -1.0, 1.0)
+    model = {"sac": sb3.SAC, "td3": sb3.TD3}[name]("MlpPolicy", env, seed=0, device="cpu")
+    obs = np.array([[1.0, 0.3], [1.5, 0.7]], dtype=np.float32)
+    assert np.abs(model.predict(obs, deterministic=True)[0]).max() > 0.01  # SB3's default
+    _start_at_first_throw(model, 0.05)
+    np.testing.assert_array_equal(model.predict(obs, deterministic=True)[0], 0.0)
+    if name == "sac":  # its noise: exactly the given std before the squashing
+        import torch
+
+        _, log_std, _ = model.actor.get_action_dist_params(torch.as_tensor(obs))
+        np.testing.assert_allclose(log_std.exp().detach().numpy(), 0.05, rtol=1e-6)
 
 
 def test_data_units_are_the_first_throw_and_the_data_spread_in_the_space():

@@ -3,13 +3,15 @@
 The observation is the target, so a policy learns throws across the target distribution.
 Settings for one-step episodes: the env terminates every step (no truncation to bootstrap),
 PPO collects short rollouts so that small budgets still update, and the off-policy learners
-start training after a few random throws.
+start training after a few random throws (in data units, below, from the first throw: their
+first throws come from the untrained policy).
 
 Actions: the policy acts in [-1, 1]. Given the protocol's ``initial`` throw and ``scale``
 (the data's spread per coordinate), the policy acts in the same data units as the episodic
 agents: ``a`` maps to ``initial + reach * scale * a`` (clipped to the env's box), so the
-untrained policy's mean is the first throw, and ``exploration`` sets its initial noise in
-units of ``scale`` (the episodic agents' sigma). Without them, ``a`` is the env's box
+untrained policy's mean is the first throw (SAC's and TD3's output layers are zeroed for
+it), and ``exploration`` sets its initial noise in units of ``scale`` (the episodic agents'
+sigma). Without them, ``a`` is the env's box
 rescaled to [-1, 1].
 After ``budget`` training throws the deterministic policy is evaluated on a fixed grid of
 targets over the observation box (and on ``target`` when one is given). With ``eval_at``, the
@@ -55,7 +57,7 @@ class SB3Config:
     """Data units: the action +-1 is the first throw +- reach x the data's spread."""
     exploration: float | None = None
     """Data units: the policy's initial noise std in units of the data's spread (as PoWER's
-    sigma); None: SB3's own (PPO/A2C std 1, i.e. ``reach``; SAC exp(-3); TD3 noise 0.2)."""
+    sigma); None: 0.2 in [-1, 1] units for SAC and TD3, std 1 (``reach``) for PPO/A2C."""
     eval_at: tuple[int, ...] = ()
     """Checkpoints: evaluate the deterministic policy on the grid also after this many training
     throws (increasing, each at most the budget; one at the budget is the final evaluation).
@@ -70,6 +72,32 @@ class SB3Config:
         at = tuple(self.eval_at)
         if any(int(k) != k or k < 1 for k in at) or any(b <= a for a, b in zip(at, at[1:], strict=False)):
             raise ValueError(f"eval_at must be increasing positive integers, got {self.eval_at}")
+
+
+def _start_at_first_throw(model, noise: float) -> None:
+    """Data units: make the untrained policy's mean action 0 (the first throw) for every
+    target, and SAC's initial noise ``noise``. PPO's and A2C's action heads are initialised at
+    gain 0.01 (mean actions ~0.002) with a state-independent ``log_std_init``, so they are left
+    as SB3 makes them. SAC's and TD3's actor heads get PyTorch's default initialisation (mean
+    actions ~0.08, up to ~0.3, i.e. a quarter of the data's spread per coordinate at reach 3),
+    and SAC's noise comes from a state-dependent layer that ignores ``log_std_init`` (std ~1
+    before the squashing): their output layers are set here instead."""
+    import stable_baselines3 as sb3
+    import torch
+
+    if not isinstance(model, sb3.SAC | sb3.TD3):
+        return
+    with torch.no_grad():
+        if isinstance(model, sb3.SAC):
+            mean = model.actor.mu
+            model.actor.log_std.weight.zero_()
+            model.actor.log_std.bias.fill_(float(np.log(noise)))
+        else:  # TD3's actor: an MLP ending in Linear, Tanh
+            mean = model.actor.mu[-2]
+        mean.weight.zero_()
+        mean.bias.zero_()
+    if isinstance(model, sb3.TD3):
+        model.actor_target.load_state_dict(model.actor.state_dict())
 
 
 class ActionMap:
@@ -281,13 +309,20 @@ class SB3Agent:
         noise = 0.2
         if data_units and self.config.exploration is not None:
             noise = self.config.exploration / self.config.reach  # in [-1, 1] units
-            if self.algorithm != "td3":
+            if self.algorithm in ("ppo", "a2c"):
                 settings["policy_kwargs"]["log_std_init"] = float(np.log(noise))
+        off_policy = self.algorithm in ("sac", "td3")
+        if data_units and off_policy and "learning_starts" not in self.config.algo_kwargs:
+            # The warm-up throws come from the policy (the first throw plus its noise), not
+            # uniformly from the +-reach box: in 76 independent coordinates those are invalid.
+            settings["learning_starts"] = 0
         if self.algorithm == "td3":
             settings.setdefault(
                 "action_noise", NormalActionNoise(np.zeros(space.shape), noise * np.ones(space.shape))
             )
         model = cls("MlpPolicy", train_env, seed=seed, device="cpu", verbose=0, **settings)
+        if data_units:
+            _start_at_first_throw(model, noise)
         # Stop after exactly ``budget`` throws (episodes in a step-based env, whatever their length).
         steps = budget * 100_000 if step_based else budget
         evaluations: list[dict[str, Any]] = []
