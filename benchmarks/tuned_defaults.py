@@ -42,7 +42,9 @@ def write_tuned(
     path: str | os.PathLike, tuned: dict[str, dict[str, dict[str, Any]]], env: str, source: str
 ) -> Path:
     """Write ``tuned[agent][space]`` (:func:`benchmarks.tuning.tune` results) for the spaces
-    ``learn`` has; other labels (``tau_fixed``, ``tests``) and untuned runs are skipped."""
+    ``learn`` has; other labels (``tau_fixed``, ``tests``), untuned runs and tunings in which
+    no trial landed validly (``tuning_landed`` false: every trial scored the same penalty, so
+    the value is arbitrary) are skipped."""
     from benchmarks.spaces import SPACES, STEP_SPACES
 
     entries = [
@@ -56,7 +58,7 @@ def write_tuned(
         }
         for agent, by_space in tuned.items()
         for label, t in by_space.items()
-        if label in SPACES + STEP_SPACES and not t.get("untuned")
+        if label in SPACES + STEP_SPACES and not t.get("untuned") and t.get("tuning_landed", True)
     ]
     return _write(path, entries)
 

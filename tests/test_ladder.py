@@ -69,13 +69,18 @@ def test_tuned_defaults_round_trip_and_the_shipped_file(tmp_path):
     record = {"setting": "sigma", "value": 0.07}
     path = write_tuned(
         tmp_path / "t.json",
-        {"power": {"cdmp": record, "tau_fixed": record}, "ppo": {"latent": dict(record, setting="lr")}},
+        {
+            "power": {"cdmp": record, "tau_fixed": record},
+            "ppo": {"latent": dict(record, setting="lr"), "pca": dict(record, tuning_landed=False)},
+        },
         "throwing/TalosThrow-v2",
         "bench x",
     )
     assert lookup("power", "cdmp", "throwing/TalosThrow-v2", path)["value"] == 0.07
     assert lookup("power", "tau_fixed", "throwing/TalosThrow-v2", path) is None  # not a learn space
     assert lookup("power", "cdmp", "throwing/TalosThrowRealityGap-v2", path) is None
+    assert lookup("ppo", "latent", "throwing/TalosThrow-v2", path)["value"] == 0.07
+    assert lookup("ppo", "pca", "throwing/TalosThrow-v2", path) is None  # no trial landed: no choice
     # The shipped file: one entry per (agent, space, env), every value positive.
     entries = json.loads(SHIPPED.read_text())["entries"]
     assert entries and all(e["value"] > 0 and e["space"] in SPACES for e in entries)
