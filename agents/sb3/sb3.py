@@ -57,7 +57,8 @@ class SB3Config:
     """Data units: the action +-1 is the first throw +- reach x the data's spread."""
     exploration: float | None = None
     """Data units: the policy's initial noise std in units of the data's spread (as PoWER's
-    sigma); None: 0.2 in [-1, 1] units for SAC and TD3, std 1 (``reach``) for PPO/A2C."""
+    sigma); None: 0.2 in [-1, 1] units for SAC and TD3, std 1 (``reach``) for PPO/A2C. Outside
+    data units TD3's action noise is 0.2 and the others keep SB3's own."""
     eval_at: tuple[int, ...] = ()
     """Checkpoints: evaluate the deterministic policy on the grid also after this many training
     throws (increasing, each at most the budget; one at the budget is the final evaluation).
