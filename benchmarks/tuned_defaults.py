@@ -73,6 +73,31 @@ def lookup(agent: str, space: str, env: str, path: str | os.PathLike = SHIPPED) 
     return None
 
 
+def sb3_exploration(
+    space: str, env: str, fixed: float | None = None, power: dict[str, Any] | None = None
+) -> tuple[dict[str, float], str]:
+    """SB3's initial noise on a one-step space, in units of the data's spread, and where it came
+    from. ``fixed`` when given (the same value in every space); else PoWER's tuned sigma in
+    this space (``power``: a tuning of the caller's own run, else the shipped tuned defaults),
+    so that both start exploring alike; else SB3's own noise (no settings)."""
+    import math
+
+    if fixed is not None:
+        if not (math.isfinite(fixed) and fixed > 0):
+            raise ValueError(
+                f"the SB3 exploration must be a positive number (x the data's spread), got {fixed}"
+            )
+        return {"exploration": float(fixed)}, f"exploration = {fixed:.3g} x the data's spread (given)"
+    source = "this run"
+    if power is None:
+        power = lookup("power", space, env)
+        if power is None:
+            return {}, "exploration: SB3's own initial noise (no tuned PoWER sigma for this space)"
+        source = power["source"]
+    value = float(power["value"])
+    return {"exploration": value}, f"exploration = {value:.3g} x the data's spread (PoWER's sigma, {source})"
+
+
 def main(argv: list[str] | None = None) -> int:
     """Merge benchmark ``tuned-defaults.json`` files into the shipped file (later files win)."""
     files = sys.argv[1:] if argv is None else argv

@@ -165,3 +165,34 @@ def test_data_units_are_the_first_throw_and_the_data_spread_in_the_space():
     np.testing.assert_allclose(scale, exploration_scale(make_space("cdmp"), "D_AE"))
     with pytest.raises(ValueError, match="does not depend on the target"):
         data_units("cdmp", "throwing/TalosThrow-v2", "gpr", None, "D_AE")
+
+
+def test_sb3_exploration_rule_fixed_power_and_shipped():
+    """SB3's initial noise: a given value in every space; else PoWER's sigma of the caller's run;
+    else the shipped tuned PoWER sigma; a bad value is refused with its name."""
+    from benchmarks.tuned_defaults import lookup, sb3_exploration
+
+    env = "throwing/TalosThrow-v2"
+    assert sb3_exploration("cdmp", env, 0.47)[0] == {"exploration": 0.47}
+    assert sb3_exploration("latent", env, None, {"value": 0.3})[0] == {"exploration": 0.3}
+    shipped = lookup("power", "latent", env)
+    settings, origin = sb3_exploration("latent", env)
+    assert settings == {"exploration": shipped["value"]} and shipped["source"] in origin
+    assert sb3_exploration("latent", "throwing/NoSuchEnv-v0")[0] == {}
+    for bad in (0.0, -1.0, float("nan")):
+        with pytest.raises(ValueError, match="SB3 exploration"):
+            sb3_exploration("cdmp", env, bad)
+
+
+def test_bench_set_parses_an_optional_number_and_refuses_a_bad_one(tmp_path):
+    from benchmarks.cli.bench import _override
+    from benchmarks.experiments import agents_x_spaces
+
+    config = _override(agents_x_spaces.Config.quick(), ["sb3_exploration=0.47"])
+    assert config.sb3_exploration == 0.47
+    assert agents_x_spaces._exploration({}, "latent", config) == {"exploration": 0.47}
+    assert _override(config, ["sb3_exploration=none"]).sb3_exploration is None
+    bad = _override(config, ["sb3_exploration=-1"])
+    with pytest.raises(ValueError, match="SB3 exploration"):
+        agents_x_spaces.run(bad, tmp_path)
+    assert not any(tmp_path.iterdir())  # refused before any cell ran

@@ -101,14 +101,18 @@ def _override(config, assignments: list[str]):
         name, sep, text = item.partition("=")
         if not sep or name not in fields:
             raise ValueError(f"--set wants FIELD=VALUE with FIELD one of {sorted(fields)}, got {item!r}")
-        current = getattr(config, name)
-        if isinstance(current, tuple):
+        current, annotation = getattr(config, name), str(fields[name].type)
+        if "None" in annotation and text.lower() == "none":  # an optional field unset
+            changes[name] = None
+        elif isinstance(current, tuple):
             kind = type(current[0]) if current else str
             changes[name] = tuple(kind(v.strip()) for v in text.split(",") if v.strip())
         elif isinstance(current, bool):
             changes[name] = text.lower() in ("1", "true", "yes")
         elif isinstance(current, int | float | str):
             changes[name] = type(current)(text)
+        elif current is None and "float" in annotation:  # an optional number
+            changes[name] = float(text)
         else:
             raise ValueError(f"--set cannot set {name} (a {type(current).__name__})")
     return dataclasses.replace(config, **changes)

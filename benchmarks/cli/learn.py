@@ -89,7 +89,9 @@ def _run(args: argparse.Namespace) -> int:
     if episodic and step_based:
         raise ValueError(f"the {args.space} space is step-based: use an SB3 agent (ppo, sac, td3, a2c)")
     if not episodic and not step_based:  # SB3 in data units: the episodic agents' tuned step
-        exploration, exploration_origin = _sb3_exploration(args)
+        from benchmarks.tuned_defaults import sb3_exploration
+
+        exploration, exploration_origin = sb3_exploration(args.space, args.env)
         settings = {**settings, **exploration}
         origin += "; " + exploration_origin
     agent = agents.make(args.agent, **settings, **({"step_based": True} if step_based else {}))
@@ -172,17 +174,4 @@ def _tuned_setting(args: argparse.Namespace, setting: str) -> tuple[dict, str]:
         return {}, f"{setting}: the agent's default (no tuned value for {where})"
     return {setting: entry["value"]}, (
         f"{setting} = {entry['value']:.3g} (tuned by {entry['source']}; {SHIPPED.name}, --tuned overrides)"
-    )
-
-
-def _sb3_exploration(args: argparse.Namespace) -> tuple[dict, str]:
-    """SB3's initial policy noise on a one-step space: the step PoWER was tuned to in this space
-    (in units of the data's spread), so that both start exploring alike."""
-    from benchmarks.tuned_defaults import lookup
-
-    entry = lookup("power", args.space, args.env)
-    if entry is None:
-        return {}, "exploration: SB3's own initial noise (no tuned PoWER sigma for this space)"
-    return {"exploration": entry["value"]}, (
-        f"exploration = {entry['value']:.3g} x the data's spread (PoWER's sigma, {entry['source']})"
     )

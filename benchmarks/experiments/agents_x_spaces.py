@@ -67,6 +67,10 @@ class Config:
     sb3_seeds: int = 3
     sb3_tune_trials: int = 6
     """Optuna trials per (SB3 agent, space): a smaller budget (each trial trains a policy)."""
+    sb3_exploration: float | None = None
+    """SB3's initial noise on the one-step spaces, in units of the data's spread, the same in
+    every space. None: PoWER's tuned sigma in each space (this run's, else the shipped tuned
+    defaults), which is not tuned for SB3 and on which SB3's results depend strongly."""
     gap_spaces: tuple[str, ...] = ("latent", "residual")
     """The reality-gap scenario (episodic agents): every run starts from the simulation GPR's
     throw for its target and learns on the "real" robot in these spaces (the residual space
@@ -104,6 +108,10 @@ def _check(config: Config) -> None:
     unknown = [a for a in config.agents if a not in known]
     if unknown:
         raise ValueError(f"unknown agent(s) {unknown}; known: {known}")
+    if config.sb3_exploration is not None:  # a bad value fails now, not after the episodic cells
+        from benchmarks.tuned_defaults import sb3_exploration
+
+        sb3_exploration("", config.env, config.sb3_exploration)
 
 
 def sb3_cell(agent: str, space: str, config: Config, seed: int, settings: dict) -> dict:
@@ -181,15 +189,14 @@ def _sb3(agent: str, space: str, config: Config, out: Path, backend, workers, pr
     }
 
 
-def _exploration(table: dict, space: str, env: str) -> dict:
-    """SB3's initial noise in data units: PoWER's tuned sigma in that space, from this run when
-    it ran PoWER, else the shipped tuned defaults (none: SB3's own noise)."""
-    from benchmarks.tuned_defaults import lookup
+def _exploration(table: dict, space: str, config: Config) -> dict:
+    """SB3's initial noise in data units (``benchmarks.tuned_defaults.sb3_exploration``):
+    ``config.sb3_exploration``, else PoWER's tuned sigma in that space from this run when it ran
+    PoWER, else from the shipped tuned defaults."""
+    from benchmarks.tuned_defaults import sb3_exploration
 
-    tuned = table.get("power", {}).get(space, {}).get("tuned")
-    if tuned is None:
-        tuned = lookup("power", space, env)
-    return {} if tuned is None else {"exploration": tuned["value"]}
+    power = table.get("power", {}).get(space, {}).get("tuned")
+    return sb3_exploration(space, config.env, config.sb3_exploration, power)[0]
 
 
 def _gap_scenario(config: Config, out: Path, backend, workers, progress) -> dict:
@@ -302,7 +309,7 @@ def run(config: Config, out: Path, backend: str = "local", workers: int | None =
         else:
             table[agent] = {}
             for s in config.spaces + config.sb3_spaces:
-                fixed = {} if s in STEP_SPACES else _exploration(table, s, config.env)
+                fixed = {} if s in STEP_SPACES else _exploration(table, s, config)
                 entry = _sb3(agent, s, config, out, backend, workers, progress, fixed)
                 table[agent][s] = entry
                 rows.append(

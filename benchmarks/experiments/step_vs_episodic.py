@@ -70,6 +70,9 @@ class Config:
     """The one-step env; the step-based spaces use its twins (``benchmarks.spaces``)."""
     scale_data: str = "D_AE"
     """One-step spaces: the data whose spread is SB3's action unit."""
+    sb3_exploration: float | None = None
+    """One-step spaces: SB3's initial noise in units of the data's spread. None: PoWER's tuned
+    sigma there (the shipped tuned defaults)."""
     extra: dict[str, Any] = field(default_factory=dict)
 
     @classmethod
@@ -103,6 +106,10 @@ def _check(config: Config) -> None:
         at = list(config.checkpoints[a])
         if not at or at != sorted(set(at)) or at[0] < 1:
             raise ValueError(f"checkpoints[{a!r}] must be increasing positive integers, got {at}")
+    if config.sb3_exploration is not None:
+        from benchmarks.tuned_defaults import sb3_exploration
+
+        sb3_exploration("", config.env, config.sb3_exploration)
 
 
 def sb3_cell(agent: str, space: str, config: Config, seed: int, settings: dict, budget: int) -> dict:
@@ -141,14 +148,14 @@ def run_cell(cell: dict) -> dict:
     }
 
 
-def _exploration(space: str, env: str) -> dict:
-    """One-step spaces: SB3's initial noise is PoWER's tuned step there (shipped tuned defaults)."""
-    from benchmarks.tuned_defaults import lookup
+def _exploration(space: str, config: Config) -> dict:
+    """One-step spaces: SB3's initial noise (``benchmarks.tuned_defaults.sb3_exploration``):
+    ``config.sb3_exploration``, else PoWER's tuned step there (shipped tuned defaults)."""
+    from benchmarks.tuned_defaults import sb3_exploration
 
     if space in STEP_SPACES:
         return {}
-    tuned = lookup("power", space, env)
-    return {} if tuned is None else {"exploration": tuned["value"]}
+    return sb3_exploration(space, config.env, config.sb3_exploration)[0]
 
 
 def _cell_entry(agent: str, space: str, config: Config, out: Path, backend, workers, progress) -> dict:
@@ -158,7 +165,7 @@ def _cell_entry(agent: str, space: str, config: Config, out: Path, backend, work
     from benchmarks.tuning import tune
 
     setting, low, high = agents.spec(agent).tune
-    fixed = _exploration(space, config.env)
+    fixed = _exploration(space, config)
     tune_seed = config.seed + 500
 
     def trial_cell(value: float) -> dict:
