@@ -73,6 +73,15 @@ def lookup(agent: str, space: str, env: str, path: str | os.PathLike = SHIPPED) 
     return None
 
 
+def check_sb3_exploration(value: float) -> float:
+    """A given SB3 initial noise (x the data's spread), refused unless positive and finite."""
+    import math
+
+    if not (math.isfinite(value) and value > 0):
+        raise ValueError(f"the SB3 exploration must be a positive number (x the data's spread), got {value}")
+    return float(value)
+
+
 def sb3_exploration(
     space: str, env: str, fixed: float | None = None, power: dict[str, Any] | None = None
 ) -> tuple[dict[str, float], str]:
@@ -80,14 +89,9 @@ def sb3_exploration(
     from. ``fixed`` when given (the same value in every space); else PoWER's tuned sigma in
     this space (``power``: a tuning of the caller's own run, else the shipped tuned defaults),
     so that both start exploring alike; else SB3's own noise (no settings)."""
-    import math
-
     if fixed is not None:
-        if not (math.isfinite(fixed) and fixed > 0):
-            raise ValueError(
-                f"the SB3 exploration must be a positive number (x the data's spread), got {fixed}"
-            )
-        return {"exploration": float(fixed)}, f"exploration = {fixed:.3g} x the data's spread (given)"
+        fixed = check_sb3_exploration(fixed)
+        return {"exploration": fixed}, f"exploration = {fixed:.3g} x the data's spread (given)"
     source = "this run"
     if power is None:
         power = lookup("power", space, env)

@@ -196,3 +196,12 @@ def test_bench_set_parses_an_optional_number_and_refuses_a_bad_one(tmp_path):
     with pytest.raises(ValueError, match="SB3 exploration"):
         agents_x_spaces.run(bad, tmp_path)
     assert not any(tmp_path.iterdir())  # refused before any cell ran
+    import dataclasses
+
+    from benchmarks.experiments import step_vs_episodic
+
+    with pytest.raises(ValueError, match="SB3 exploration"):
+        step_vs_episodic.run(
+            dataclasses.replace(step_vs_episodic.Config.quick(), sb3_exploration=0.0), tmp_path
+        )
+    assert not any(tmp_path.iterdir())

@@ -108,10 +108,10 @@ def _check(config: Config) -> None:
     unknown = [a for a in config.agents if a not in known]
     if unknown:
         raise ValueError(f"unknown agent(s) {unknown}; known: {known}")
-    if config.sb3_exploration is not None:  # a bad value fails now, not after the episodic cells
-        from benchmarks.tuned_defaults import sb3_exploration
+    if config.sb3_exploration is not None:  # a bad value fails now, not after the first cells
+        from benchmarks.tuned_defaults import check_sb3_exploration
 
-        sb3_exploration("", config.env, config.sb3_exploration)
+        check_sb3_exploration(config.sb3_exploration)
 
 
 def sb3_cell(agent: str, space: str, config: Config, seed: int, settings: dict) -> dict:

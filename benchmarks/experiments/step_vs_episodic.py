@@ -106,10 +106,10 @@ def _check(config: Config) -> None:
         at = list(config.checkpoints[a])
         if not at or at != sorted(set(at)) or at[0] < 1:
             raise ValueError(f"checkpoints[{a!r}] must be increasing positive integers, got {at}")
-    if config.sb3_exploration is not None:
-        from benchmarks.tuned_defaults import sb3_exploration
+    if config.sb3_exploration is not None:  # a bad value fails now, not after the first cells
+        from benchmarks.tuned_defaults import check_sb3_exploration
 
-        sb3_exploration("", config.env, config.sb3_exploration)
+        check_sb3_exploration(config.sb3_exploration)
 
 
 def sb3_cell(agent: str, space: str, config: Config, seed: int, settings: dict, budget: int) -> dict:
