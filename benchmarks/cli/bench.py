@@ -58,7 +58,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
             action="append",
             default=[],
             metavar="FIELD=VALUE",
-            help="override a Config field (repeatable), e.g. --set n_seeds=2 --set spaces=cdmp,latent",
+            help="override a Config field (repeatable), e.g. --set n_seeds=2 --set spaces=cdmp,latent; "
+            "none unsets an optional field",
         )
         if name == "agents-x-spaces":
             sub.add_argument(
