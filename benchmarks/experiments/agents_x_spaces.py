@@ -26,7 +26,7 @@ that GPR) and latent (AE_g) spaces learn on the "real" robot.
 from __future__ import annotations
 
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
@@ -102,7 +102,6 @@ class Config(ExperimentConfig):
     seed: int = 0
     env: str = DEFAULT_ENV
     scale_data: str = "D_AE"
-    extra: dict[str, Any] = field(default_factory=dict)
 
     @classmethod
     def quick(cls) -> Config:

@@ -89,7 +89,6 @@ class Config(ExperimentConfig):
     sb3_exploration: float | None = None
     """One-step spaces: SB3's initial noise in units of the data's spread, the override: only the
     learning rate is then tuned. None: tuned with the learning rate (``common.tune_sb3``)."""
-    extra: dict[str, Any] = field(default_factory=dict)
 
     @classmethod
     def quick(cls) -> Config:
