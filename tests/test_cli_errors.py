@@ -286,5 +286,5 @@ def test_two_benches_on_one_folder_give_one_refusal_and_one_complete_result(tmp_
     )
     summary = json.loads((tmp_path / "D" / "latent-vs-cdmp.json").read_text())
     golden = json.loads(make_golden.EXPERIMENTS_FILE.read_text())["latent-vs-cdmp"]
-    assert make_golden.exact(make_golden._drop_timing(summary)) == golden
+    assert make_golden.exact(make_golden.drop_timing(summary)) == golden
     assert (tmp_path / "D" / ".lock").read_text() == ""
