@@ -139,10 +139,10 @@ class Run:
     @property
     def first_throw(self) -> FirstThrow:
         """The search's start: :class:`~benchmarks.spaces.FirstThrow` of ``first``, ``first_codec``
-        (and ``first_gpr``)."""
+        (and ``first_gpr``), with the codec and GPR files of ``env``'s version."""
         if self.first_gpr is None:
-            return FirstThrow(self.first, self.first_codec)
-        return FirstThrow(self.first, self.first_codec, self.first_gpr)
+            return FirstThrow(self.first, self.first_codec).on(self.env)
+        return FirstThrow(self.first, self.first_codec, self.first_gpr).on(self.env)
 
     def identity(self) -> dict[str, Any]:
         """What every run of this agent in this space shares (the tuning's identity)."""

@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import functools
 import warnings
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from types import ModuleType
 from typing import Any, ClassVar
 
@@ -72,11 +72,23 @@ def wrappers() -> ModuleType:
 
 
 @functools.cache
-def _database(name: str) -> tuple[np.ndarray, np.ndarray]:
-    from latent_wrappers.databases import load_database
+def _database(name: str, version: str | None = None) -> tuple[np.ndarray, np.ndarray]:
+    from latent_wrappers.databases import LATEST, data_dir, load_database
 
-    db = load_database(name)
+    db = load_database(name, data_dir(version or LATEST))
     return db.theta, db.q
+
+
+def _data_version(env_id: str | None) -> str:
+    from latent_wrappers.databases import version_of  # imported on first use: the docstring
+
+    return version_of(env_id)
+
+
+def _env_version(env: Env) -> str:
+    """The data version of the base env under a built env (of its spec id)."""
+    spec = getattr(env.unwrapped, "spec", None)
+    return _data_version(spec.id if spec is not None else None)
 
 
 def default_theta() -> np.ndarray:
@@ -87,8 +99,11 @@ def default_theta() -> np.ndarray:
 
 
 def own_gpr(env_id: str) -> str:
-    """The GPR of an env's own throws: of the "real" throws on the reality gap, else of D_AE."""
-    return "gpr_real" if env_id == GAP_ENV else "gpr_ae"
+    """The GPR of an env's own throws: of the "real" throws on a reality-gap id (of any
+    version), else of D_AE."""
+    from latent_wrappers.databases import VERSIONS
+
+    return "gpr_real" if env_id in {v.gap_id for v in VERSIONS.values()} else "gpr_ae"
 
 
 @dataclass(frozen=True)
@@ -104,19 +119,28 @@ class FirstThrow:
     """``roundtrip``: the codec (None: ``AE_s``)."""
     gpr: str = "gpr_ae"
     """``gpr``: the GPR (``gpr_ae``: the simulation's, of D_AE; ``gpr_real``: of the "real" throws)."""
+    version: str | None = None
+    """The data version whose shipped codec and GPR it uses (None: the newest); :meth:`on`
+    sets the one of an env."""
 
     def __post_init__(self) -> None:
         if self.kind not in ("default", "roundtrip", "gpr"):
             raise ValueError(f"first throw must be 'roundtrip', 'default' or 'gpr', got {self.kind!r}")
 
+    def on(self, env_id: str) -> FirstThrow:
+        """This first throw with the codec and GPR files of env ``env_id``'s version
+        (:func:`latent_wrappers.databases.version_of`: a ``-v2`` id gets v2's files)."""
+        return replace(self, version=_data_version(env_id))
+
     def theta(self, target: Any = None) -> np.ndarray:
         """``theta_0`` (76,) for ``target`` (only ``"gpr"`` depends on it)."""
         if self.kind == "default":
             return default_theta()
+        version = self.version or _data_version(None)  # None: the newest files
         if self.kind == "roundtrip":
             from latent_wrappers.envs import resolve_codec
 
-            c = resolve_codec(self.codec or "AE_s")
+            c = resolve_codec(self.codec or "AE_s", version=version)
             # Clipped to the latent box, so that the latent space's search starts exactly here
             # even where the default throw encodes outside its box (the v3 AE_s: z[0] -1.89
             # against a low bound of -1.38). The bounds as the env's float32 box holds them, so
@@ -124,11 +148,12 @@ class FirstThrow:
             low, high = (b.astype(np.float32).astype(float) for b in (c.latent_low, c.latent_high))
             z = np.clip(c.encode(default_theta()), low, high)
             return c.decode(z)
-        from latent_wrappers.databases import load_gpr
+        from latent_wrappers.databases import data_dir, load_gpr
 
         if target is None:
             raise ValueError("the GPR first throw depends on the target: give one")
-        return load_gpr(self.gpr).predict(np.asarray(target, dtype=float))
+        gpr = load_gpr(self.gpr, data_dir(version))
+        return gpr.predict(np.asarray(target, dtype=float))
 
 
 class ActionSpace:
@@ -200,8 +225,9 @@ class ActionSpace:
     def start(self, first: FirstThrow, env_id: str = DEFAULT_ENV, gpr: str | None = None) -> FirstThrow:
         """The first throw of every search and policy in this space on base env ``env_id``:
         the protocol's ``first`` (the same in every space), except in a space that
-        :attr:`starts_at_zero` (``gpr``: the residual space's base GPR, as :meth:`make` takes it)."""
-        return first
+        :attr:`starts_at_zero` (``gpr``: the residual space's base GPR, as :meth:`make` takes it).
+        Its codec and GPR are the files of ``env_id``'s version (:meth:`FirstThrow.on`)."""
+        return first.on(env_id)
 
     def initial(
         self, env: Env, first: FirstThrow, target: Any, preimage: np.ndarray | None = None
@@ -215,9 +241,9 @@ class ActionSpace:
         return np.clip(x, box.low, box.high)
 
     def exploration_scale(self, env: Env, data: str = "D_AE") -> np.ndarray:
-        """Per-dimension std of database ``data``'s throws in this space's coordinates (never
-        below ``SCALE_FLOOR`` of the box width)."""
-        theta, q = _database(data)
+        """Per-dimension std of database ``data``'s throws (the file of ``env``'s version) in this
+        space's coordinates (never below ``SCALE_FLOOR`` of the box width)."""
+        theta, q = _database(data, _env_version(env))
         spread = self.to_space(env, theta, q).std(axis=0)
         box = _box(env)
         width = (box.high - box.low).astype(float)
@@ -323,7 +349,7 @@ class ResidualSpace(_WrapperSpace):
     def start(self, first: FirstThrow, env_id: str = DEFAULT_ENV, gpr: str | None = None) -> FirstThrow:
         """The zero residual: the base GPR's throw for the target, whatever ``first`` is (the
         space is defined around it; its zero is the same point at every target)."""
-        return FirstThrow("gpr", gpr=gpr or own_gpr(env_id))
+        return FirstThrow("gpr", gpr=gpr or own_gpr(env_id)).on(env_id)
 
     def build(self, env_id, codec, first, gpr=None, **env_kwargs):
         """The residual env on ``env_id``: ``gpr`` (default: the env's own GPR), ``codec`` optional."""
@@ -552,7 +578,8 @@ def initial_action(env: Env, target: Any, init: str = "gpr", env_id: str = DEFAU
     space, inner = _legacy_space(env)
     if space.name == "residual":
         return np.zeros(_box(env).shape)
-    theta = FirstThrow("gpr", gpr=own_gpr(env_id)).theta(target) if init == "gpr" else default_theta()
+    gpr = FirstThrow("gpr", gpr=own_gpr(env_id)).on(env_id)
+    theta = gpr.theta(target) if init == "gpr" else default_theta()
     return space.to_space(inner, theta, [target])[0]
 
 

@@ -76,6 +76,16 @@ def check_version(version: str) -> DataVersion:
     return VERSIONS[version]
 
 
+def version_of(env_id: str | None) -> str:
+    """The data version of the env ``env_id``: the version whose nominal or reality-gap env it
+    is (``throwing/TalosThrow-v2`` -> ``"v2"``), :data:`LATEST` for any other id or None (an env
+    of one's own, a wrapper without a spec)."""
+    for version, envs in VERSIONS.items():
+        if env_id in (envs.nominal_id, envs.gap_id):
+            return version
+    return LATEST
+
+
 def data_dir(version: str = LATEST) -> Path:
     """Folder of the databases, GPRs and codecs shipped for a physics version: the newest in
     ``data/``, older ones in ``data/<version>/``."""

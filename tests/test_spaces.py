@@ -100,10 +100,10 @@ def test_the_residual_space_starts_at_its_zero_for_every_agent():
 
     first = spaces.FirstThrow("roundtrip", "AE_s")
     residual = spaces.get_space("residual")
-    assert residual.start(first) == spaces.FirstThrow("gpr", gpr="gpr_ae")
-    assert residual.start(first, spaces.GAP_ENV) == spaces.FirstThrow("gpr", gpr="gpr_real")
+    assert residual.start(first) == spaces.FirstThrow("gpr", gpr="gpr_ae", version="v3")
+    assert residual.start(first, spaces.GAP_ENV) == spaces.FirstThrow("gpr", gpr="gpr_real", version="v3")
     assert residual.start(first, spaces.GAP_ENV, gpr="gpr_ae").gpr == "gpr_ae"
-    assert spaces.get_space("latent").start(first) is first
+    assert spaces.get_space("latent").start(first) == spaces.FirstThrow("roundtrip", "AE_s", version="v3")
     # A policy across targets: the zero residual, the GPR's throw at every target.
     initial, _ = data_units("residual", spaces.DEFAULT_ENV, first, "D_AE")
     assert initial.shape == (76,) and np.all(initial == 0)
@@ -114,7 +114,8 @@ def test_the_residual_space_starts_at_its_zero_for_every_agent():
     # A per-target search on the reality gap: the "real" GPR's throw for its target, at zero.
     target = (1.4, 0.5)
     base = space_run("power", SpaceChoice("residual", spaces.GAP_ENV), first, 2, "D_s", target)
-    assert base.first_throw == spaces.FirstThrow("gpr", gpr="gpr_real") and base.first_gpr == "gpr_real"
+    assert base.first_throw == spaces.FirstThrow("gpr", gpr="gpr_real", version="v3")
+    assert base.first_gpr == "gpr_real"
     env = residual.make(spaces.GAP_ENV)
     assert np.all(residual.initial(env, base.first_throw, target) == 0)
     run = dataclasses.replace(base, target=list(target), seed=3, settings={"sigma": 0.5})
@@ -124,3 +125,29 @@ def test_the_residual_space_starts_at_its_zero_for_every_agent():
     info = real.step(load_gpr("gpr_real").predict(np.array(target)).astype(np.float32))[4]
     assert np.isfinite(info["error"])
     assert result["first_throw_error"] == pytest.approx(info["error"], abs=1e-9)
+
+
+@pytest.mark.parametrize("version", ["v2", "v3"])
+def test_first_throws_and_scales_use_the_files_of_the_envs_version(version):
+    """On a ``-v2`` id the first throw's codec and GPR and the exploration scale's database are
+    v2's files, as the ``-v2`` latent ids' own; on ``-v3`` the newest."""
+    from latent_wrappers.databases import data_dir, load_database, load_gpr
+    from latent_wrappers.envs import resolve_codec
+
+    nominal, gap = f"throwing/TalosThrow-{version}", f"throwing/TalosThrowRealityGap-{version}"
+    assert spaces.own_gpr(gap) == "gpr_real" and spaces.own_gpr(nominal) == "gpr_ae"
+    codec = resolve_codec("AE_s", version=version)
+    roundtrip = spaces.get_space("latent").start(spaces.FirstThrow("roundtrip", "AE_s"), nominal)
+    low, high = (b.astype(np.float32).astype(float) for b in (codec.latent_low, codec.latent_high))
+    expected = codec.decode(np.clip(codec.encode(spaces.default_theta()), low, high))
+    np.testing.assert_array_equal(roundtrip.theta(), expected)
+    target = np.array([1.2, 0.4])
+    gpr = spaces.get_space("residual").start(spaces.FirstThrow(), gap)
+    np.testing.assert_array_equal(gpr.theta(target), load_gpr("gpr_real", data_dir(version)).predict(target))
+    cdmp = spaces.get_space("cdmp")
+    env = cdmp.make(nominal)
+    width = (env.action_space.high - env.action_space.low).astype(float)
+    spread = load_database("D_AE", data_dir(version)).theta.std(axis=0)
+    np.testing.assert_array_equal(cdmp.exploration_scale(env), np.maximum(spread, spaces.SCALE_FLOOR * width))
+    other = load_database("D_AE", data_dir("v3" if version == "v2" else "v2")).theta.std(axis=0)
+    assert not np.allclose(spread, other)  # the two versions' files differ: the check can fail
