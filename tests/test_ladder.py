@@ -465,3 +465,34 @@ def test_bench_set_parses_an_optional_number_and_refuses_a_bad_one(tmp_path):
             dataclasses.replace(step_vs_episodic.Config.quick(), sb3_exploration=0.0), tmp_path
         )
     assert not any(tmp_path.iterdir())
+
+
+def test_the_heldout_run_keeps_an_untuned_ladders_default(monkeypatch):
+    """An untuned ladder (``tune_trials=0``) is checked on held-out targets at the same agent
+    default; a tuned one at the shipped value where one is shipped (CMA-ES on ``-v3``)."""
+    import dataclasses
+
+    from benchmarks.experiments import latent_vs_cdmp as exp
+    from benchmarks.tuned_defaults import lookup
+
+    seen: dict = {}
+
+    class Stop(Exception):
+        pass
+
+    def rerun(config, runs, runner, values, *args):
+        seen.update(values)
+        raise Stop
+
+    monkeypatch.setattr(exp, "_rerun", rerun)
+    config = dataclasses.replace(exp.Config.quick(), agent="cmaes", tune_trials=0)
+    untuned = {k: {"tuned": {"setting": "sigma", "value": 0.5, "untuned": True}} for k in exp.LABELS}
+    with pytest.raises(Stop):
+        exp._heldout(config, untuned, None)
+    assert set(seen) == {"cdmp", "cdmp_cov", "pca", "latent"} and set(seen.values()) == {0.5}
+    seen.clear()
+    tuned = {k: {"tuned": {"setting": "sigma", "value": 0.5}} for k in exp.LABELS}
+    with pytest.raises(Stop):
+        exp._heldout(dataclasses.replace(config, tune_trials=20), tuned, None)
+    shipped = lookup("cmaes", "cdmp", config.env)["sigma"]["value"]
+    assert seen["cdmp"] == shipped != 0.5

@@ -29,7 +29,8 @@ an arbitrary point of a plateau, so the ladder runs again at both ends of each f
 verdict (the IQM ratio's CI above 1, below 1 or across it: undecided) holds across the range.
 The held-out run throws each rung at the shipped tuned defaults (those ``talos-throw learn``
 uses: one tuning per cell, ``benchmarks.tuned_defaults``; this run's tuning where none is
-shipped) on fresh targets of stream 27, paired by target.
+shipped; the agent's default in an untuned run, ``tune_trials=0``) on fresh targets of stream
+27, paired by target.
 """
 
 from __future__ import annotations
@@ -305,8 +306,12 @@ def _heldout(config: Config, runs: dict, runner: SweepRunner) -> dict[str, Any] 
     labels = sorted({x for a, b, _ in HELDOUT_STEPS for x in (a, b)}, key=LABELS.index)
     values, sources = {}, {}
     for label in labels:
+        tuned = runs[label]["tuned"]
+        if tuned.get("untuned"):  # an untuned ladder (tune_trials=0) is checked at its own default
+            values[label], sources[label] = tuned["value"], "the agent's default, untuned as in this run"
+            continue
         shipped = lookup(config.agent, _spaces(config)[label].space, config.env)
-        entry = shipped.get(runs[label]["tuned"]["setting"])
+        entry = shipped.get(tuned["setting"])
         if entry is not None:
             values[label], sources[label] = entry["value"], f"shipped ({entry['source']})"
         else:
