@@ -435,12 +435,14 @@ def test_sb3_off_policy_untrained_mean_is_the_first_throw(name):
 
 def test_data_units_are_the_first_throw_and_the_data_spread_in_the_space():
     from benchmarks.protocol import data_units
-    from benchmarks.spaces import FirstThrow, get_space, make_space
+    from benchmarks.spaces import FirstThrow, get_space
 
-    roundtrip = FirstThrow("roundtrip", "AE_s")
-    initial, scale = data_units("cdmp", "throwing/TalosThrow-v2", roundtrip, "D_AE")
-    np.testing.assert_allclose(initial, roundtrip.theta(), atol=1e-6)
-    np.testing.assert_allclose(scale, get_space("cdmp").exploration_scale(make_space("cdmp"), "D_AE"))
+    roundtrip, v2 = FirstThrow("roundtrip", "AE_s"), "throwing/TalosThrow-v2"
+    initial, scale = data_units("cdmp", v2, roundtrip, "D_AE")
+    # On a -v2 id: the round trip through v2's AE_s and v2's D_AE spread.
+    np.testing.assert_allclose(initial, roundtrip.on(v2).theta(), atol=1e-6)
+    cdmp = get_space("cdmp")
+    np.testing.assert_allclose(scale, cdmp.exploration_scale(cdmp.make(v2), "D_AE"))
     with pytest.raises(ValueError, match="does not depend on the target"):
         data_units("cdmp", "throwing/TalosThrow-v2", FirstThrow("gpr"), "D_AE")
 
