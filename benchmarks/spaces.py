@@ -72,10 +72,10 @@ def wrappers() -> ModuleType:
 
 
 @functools.cache
-def _database(name: str, version: str | None = None) -> tuple[np.ndarray, np.ndarray]:
-    from latent_wrappers.databases import LATEST, data_dir, load_database
+def _database(name: str, version: str) -> tuple[np.ndarray, np.ndarray]:
+    from latent_wrappers.databases import data_dir, load_database
 
-    db = load_database(name, data_dir(version or LATEST))
+    db = load_database(name, data_dir(version))
     return db.theta, db.q
 
 
@@ -136,7 +136,9 @@ class FirstThrow:
         """``theta_0`` (76,) for ``target`` (only ``"gpr"`` depends on it)."""
         if self.kind == "default":
             return default_theta()
-        version = self.version or _data_version(None)  # None: the newest files
+        from latent_wrappers.databases import LATEST
+
+        version = self.version or LATEST
         if self.kind == "roundtrip":
             from latent_wrappers.envs import resolve_codec
 

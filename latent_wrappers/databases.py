@@ -67,6 +67,8 @@ VERSIONS = {
 }
 #: The version whose files are the default everywhere.
 LATEST = "v3"
+#: Env id -> the version whose files were built on it (each version's nominal and gap env).
+ENV_VERSIONS = {i: v for v, envs in VERSIONS.items() for i in (envs.nominal_id, envs.gap_id)}
 
 
 def check_version(version: str) -> DataVersion:
@@ -80,10 +82,7 @@ def version_of(env_id: str | None) -> str:
     """The data version of the env ``env_id``: the version whose nominal or reality-gap env it
     is (``throwing/TalosThrow-v2`` -> ``"v2"``), :data:`LATEST` for any other id or None (an env
     of one's own, a wrapper without a spec)."""
-    for version, envs in VERSIONS.items():
-        if env_id in (envs.nominal_id, envs.gap_id):
-            return version
-    return LATEST
+    return ENV_VERSIONS.get(env_id or "", LATEST)
 
 
 def data_dir(version: str = LATEST) -> Path:
@@ -167,9 +166,8 @@ def database_version(db: ThrowDatabase) -> str:
     if "data_version" in db.metadata:
         return db.metadata["data_version"]
     env_id = db.metadata.get("env_id", "")
-    for version, envs in VERSIONS.items():
-        if env_id in (envs.nominal_id, envs.gap_id):
-            return version
+    if env_id in ENV_VERSIONS:
+        return ENV_VERSIONS[env_id]
     raise ValueError(f"database {db.name} records no physics version (env id {env_id!r})")
 
 

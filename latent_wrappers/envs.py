@@ -23,7 +23,7 @@ from pathlib import Path
 import gymnasium as gym
 
 from latent_wrappers.codecs import AECodec, Codec, PCACodec, WhitenedCodec
-from latent_wrappers.databases import GPRS, LATEST, data_dir, load_database, load_gpr
+from latent_wrappers.databases import ENV_VERSIONS, GPRS, LATEST, data_dir, load_database, load_gpr
 from latent_wrappers.gpr import ThrowGPR
 from latent_wrappers.wrappers import (
     LatentActionWrapper,
@@ -39,12 +39,7 @@ SHIPPED_CODECS = {
     "PCA_s": ("PCA_s.npz", "D_s", "pca"),
 }
 #: Base env id -> the physics version of the shipped files used on it.
-BASE_ENVS = {
-    "throwing/TalosThrow-v3": "v3",
-    "throwing/TalosThrowRealityGap-v3": "v3",
-    "throwing/TalosThrow-v2": "v2",
-    "throwing/TalosThrowRealityGap-v2": "v2",
-}
+BASE_ENVS = ENV_VERSIONS
 #: The default base: the newest nominal env.
 DEFAULT_BASE = "throwing/TalosThrow-v3"
 

@@ -113,7 +113,8 @@ class Config(ExperimentConfig):
     """Where a rung's tuning curve is flat, run the ladder again at both ends of its flat range."""
     heldout_targets: int = 16
     """Held-out targets (a stream of their own, disjoint from the tuning and evaluation targets),
-    thrown at the shipped tuned defaults (0: no held-out run)."""
+    thrown at the shipped tuned defaults (an untuned run, ``tune_trials=0``: at the agent's
+    default; 0: no held-out run)."""
     heldout_seeds: int = 2
     """Runs per held-out target."""
 
