@@ -20,7 +20,7 @@ from benchmarks.experiments.common import ExperimentConfig, write_csv, write_sum
 from benchmarks.plots import mark_paper, pyplot, readable_log_axis, save_figure
 from benchmarks.sweep import SweepRunner
 from latent_wrappers.codecs import AECodec, AETrainConfig, reconstruction_metrics
-from latent_wrappers.databases import load_database
+from latent_wrappers.databases import LATEST, data_dir, load_database
 from latent_wrappers.training import decoded_throw_metrics
 
 NAME = "ae-grid"
@@ -39,6 +39,8 @@ class Config(ExperimentConfig):
     """K held-out throws of D_AE."""
     max_epochs: int = 4000
     seed: int = 0
+    version: str = LATEST
+    """The physics version whose D_AE is read and on which the decoded throws are executed."""
 
     @classmethod
     def quick(cls) -> Config:
@@ -56,6 +58,7 @@ def cells(config: Config) -> list[dict]:
             "held_out": config.held_out,
             "max_epochs": config.max_epochs,
             "seed": config.seed,
+            "version": config.version,
         }
         for L in config.latents
         for n in config.sizes
@@ -68,7 +71,9 @@ def run_cell(cell: dict) -> dict:
 
     Returns ``MSE_pos``, ``MSE_phi``, ``MSE_theta`` (paper eq 14-16), the tau error (s), the
     decoded throws' landing shift (median and p90, m), their valid fraction and the training time."""
-    db = load_database("D_AE")
+    # Cells carry their physics version, so a folder of an older version's cells is not read
+    # back as this one's.
+    db = load_database("D_AE", data_dir(cell["version"]))
     theta = db.theta
     order = np.random.default_rng([cell["seed"], 40]).permutation(len(theta))
     held, pool = order[: cell["held_out"]], order[cell["held_out"] :]
@@ -81,7 +86,9 @@ def run_cell(cell: dict) -> dict:
         AETrainConfig(n_networks=1, subset=1.0, seed=cell["network"], max_epochs=cell["max_epochs"]),
     )
     seconds = time.perf_counter() - start
-    thrown = decoded_throw_metrics(codec, theta[held], db.q[held], landings=db.q[held], workers=1)
+    thrown = decoded_throw_metrics(
+        codec, theta[held], db.q[held], landings=db.q[held], workers=1, version=cell["version"]
+    )
     thrown = {k: thrown[k] for k in THROW_METRICS}
     return {**reconstruction_metrics(codec, theta[held]), **thrown, "seconds": seconds}
 
