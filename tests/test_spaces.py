@@ -96,14 +96,16 @@ def test_the_residual_space_starts_at_its_zero_for_every_agent():
 
     from benchmarks.experiments.common import SpaceChoice, space_run
     from benchmarks.protocol import SB3Run, data_units, run_search
-    from latent_wrappers.databases import load_gpr
+    from latent_wrappers.databases import load_gpr, version_of
 
     first = spaces.FirstThrow("roundtrip", "AE_s")
+    newest = version_of(spaces.DEFAULT_ENV)  # the default env's physics version, the files' version
+    assert newest == version_of(spaces.GAP_ENV)
     residual = spaces.get_space("residual")
-    assert residual.start(first) == spaces.FirstThrow("gpr", gpr="gpr_ae", version="v3")
-    assert residual.start(first, spaces.GAP_ENV) == spaces.FirstThrow("gpr", gpr="gpr_real", version="v3")
+    assert residual.start(first) == spaces.FirstThrow("gpr", gpr="gpr_ae", version=newest)
+    assert residual.start(first, spaces.GAP_ENV) == spaces.FirstThrow("gpr", gpr="gpr_real", version=newest)
     assert residual.start(first, spaces.GAP_ENV, gpr="gpr_ae").gpr == "gpr_ae"
-    assert spaces.get_space("latent").start(first) == spaces.FirstThrow("roundtrip", "AE_s", version="v3")
+    assert spaces.get_space("latent").start(first) == spaces.FirstThrow("roundtrip", "AE_s", version=newest)
     # A policy across targets: the zero residual, the GPR's throw at every target.
     initial, _ = data_units("residual", spaces.DEFAULT_ENV, first, "D_AE")
     assert initial.shape == (76,) and np.all(initial == 0)
@@ -114,7 +116,7 @@ def test_the_residual_space_starts_at_its_zero_for_every_agent():
     # A per-target search on the reality gap: the "real" GPR's throw for its target, at zero.
     target = (1.4, 0.5)
     base = space_run("power", SpaceChoice("residual", spaces.GAP_ENV), first, 2, "D_s", target)
-    assert base.first_throw == spaces.FirstThrow("gpr", gpr="gpr_real", version="v3")
+    assert base.first_throw == spaces.FirstThrow("gpr", gpr="gpr_real", version=newest)
     assert base.first_gpr == "gpr_real"
     env = residual.make(spaces.GAP_ENV)
     assert np.all(residual.initial(env, base.first_throw, target) == 0)
