@@ -288,3 +288,26 @@ def test_two_benches_on_one_folder_give_one_refusal_and_one_complete_result(tmp_
     golden = json.loads(make_golden.EXPERIMENTS_FILE.read_text())["latent-vs-cdmp"]
     assert make_golden.exact(make_golden.drop_timing(summary)) == golden
     assert (tmp_path / "D" / ".lock").read_text() == ""
+
+
+def test_ctrl_c_while_the_command_line_imports_is_one_line_and_exit_130(monkeypatch, capsys):
+    """The console script (``pyproject.toml``) imports the command line under the Ctrl-C rule:
+    a Ctrl-C in the half second of imports gives the same one line, not a traceback."""
+    import importlib.abc
+    import tomllib
+
+    from benchmarks import console
+
+    scripts = tomllib.loads(Path("pyproject.toml").read_text())["project"]["scripts"]
+    assert scripts["talos-throw"] == "benchmarks.console:main"
+
+    class CtrlC(importlib.abc.MetaPathFinder):
+        def find_spec(self, name, path=None, target=None):
+            if name == "benchmarks.cli":
+                raise KeyboardInterrupt
+            return None
+
+    monkeypatch.delitem(sys.modules, "benchmarks.cli", raising=False)
+    monkeypatch.setattr(sys, "meta_path", [CtrlC(), *sys.meta_path])
+    assert console.main() == 130
+    assert capsys.readouterr().err == "talos-throw: interrupted\n"
