@@ -63,6 +63,7 @@ BAD_INVOCATIONS = [
     (["bench", "latent-vs-cdmp", "--set", "n_seeds"], "FIELD=VALUE"),
     (["bench", "ae-grid", "--set", "spaces=cdmp"], "--set"),
     (["bench", "ae-grid", "--set", "latents=2,three"], "--set latents: expected an integer, got 'three'"),
+    (["bench", "ae-grid", "--set", "version=v9"], "unknown data version 'v9'"),
     (["bench", "agents-x-spaces", "--agents", "power,cmaez"], "did you mean cmaes"),
     # names: commands, envs, agents, spaces, databases
     (["thorw", "--target", "1", "1"], "did you mean throw"),

@@ -20,7 +20,7 @@ from benchmarks.experiments.common import ExperimentConfig, write_csv, write_sum
 from benchmarks.plots import mark_paper, pyplot, readable_log_axis, save_figure
 from benchmarks.sweep import SweepRunner
 from latent_wrappers.codecs import AECodec, AETrainConfig, reconstruction_metrics
-from latent_wrappers.databases import LATEST, data_dir, load_database
+from latent_wrappers.databases import LATEST, check_version, data_dir, load_database
 from latent_wrappers.training import decoded_throw_metrics
 
 NAME = "ae-grid"
@@ -41,6 +41,9 @@ class Config(ExperimentConfig):
     seed: int = 0
     version: str = LATEST
     """The physics version whose D_AE is read and on which the decoded throws are executed."""
+
+    def __post_init__(self) -> None:
+        check_version(self.version)  # an unknown version fails here, before any folder or cell
 
     @classmethod
     def quick(cls) -> Config:
