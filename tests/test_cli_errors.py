@@ -310,5 +310,9 @@ def test_ctrl_c_while_the_command_line_imports_is_one_line_and_exit_130(monkeypa
 
     monkeypatch.delitem(sys.modules, "benchmarks.cli", raising=False)
     monkeypatch.setattr(sys, "meta_path", [CtrlC(), *sys.meta_path])
-    assert console.main() == 130
+    try:
+        status = console.main()
+    except KeyboardInterrupt:  # caught here, so a regression fails this test, not the whole session
+        pytest.fail("the Ctrl-C during the import escaped the console script")
+    assert status == 130
     assert capsys.readouterr().err == "talos-throw: interrupted\n"

@@ -96,11 +96,10 @@ def test_the_residual_space_starts_at_its_zero_for_every_agent():
 
     from benchmarks.experiments.common import SpaceChoice, space_run
     from benchmarks.protocol import SB3Run, data_units, run_search
-    from latent_wrappers.databases import load_gpr, version_of
+    from latent_wrappers.databases import LATEST as newest
+    from latent_wrappers.databases import load_gpr
 
-    first = spaces.FirstThrow("roundtrip", "AE_s")
-    newest = version_of(spaces.DEFAULT_ENV)  # the default env's physics version, the files' version
-    assert newest == version_of(spaces.GAP_ENV)
+    first = spaces.FirstThrow("roundtrip", "AE_s")  # the default envs use the newest files
     residual = spaces.get_space("residual")
     assert residual.start(first) == spaces.FirstThrow("gpr", gpr="gpr_ae", version=newest)
     assert residual.start(first, spaces.GAP_ENV) == spaces.FirstThrow("gpr", gpr="gpr_real", version=newest)
