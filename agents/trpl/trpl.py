@@ -35,7 +35,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from agents.base import History, check_box, check_budget, exploration_unit
+from agents.base import History, Progress, check_box, check_budget, exploration_unit
 
 PROJECTIONS = ("kl", "none")
 
@@ -161,7 +161,7 @@ class TRPL:
         seed: int = 0,
         target: Any = None,
         initial: np.ndarray | None = None,
-        progress=None,
+        progress: Progress | None = None,
         scale: np.ndarray | None = None,
     ) -> History:
         """Train for ``budget`` throws across the targets the env draws at ``reset``, then
