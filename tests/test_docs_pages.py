@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 
 import latent_wrappers  # noqa: F401  (registers the latent ids and, through throwing_env, the base ids)
+from latent_wrappers.databases import LATEST
 
 ROOT = Path(__file__).resolve().parents[1]
 DOCS = ROOT / "docs"
@@ -136,7 +137,7 @@ def test_the_citation_page_includes_the_root_files_and_agrees_with_them():
 def test_every_env_page_shows_its_gif():
     from PIL import Image
 
-    pages = {"index.md": "images/envs/TalosThrow-v2.gif"}
+    pages = {"index.md": f"images/envs/TalosThrow-{LATEST}.gif"}  # the landing page: the newest id
     pages |= {f"envs/{_name(i)}.md": f"../images/envs/{_name(i)}.gif" for i in throwing_ids()}
     for page, gif in pages.items():
         text = (DOCS / page).read_text()

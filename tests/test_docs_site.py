@@ -16,6 +16,7 @@ import gymnasium as gym
 import pytest
 
 import latent_wrappers  # noqa: F401  (registers the latent ids and, through throwing_env, the base ids)
+from latent_wrappers.databases import LATEST
 
 ROOT = Path(__file__).resolve().parents[1]
 DOCS = ROOT / "docs"
@@ -167,8 +168,8 @@ def assert_animation_loads(page: Path, name: str, profile: Path) -> None:
 def test_site_renders_in_chromium(site, tmp_path):
     landing = site / "index.html"
     dom = render(landing, tmp_path / "profile")
-    assert_figure(dom, landing, "TalosThrow-v2.gif")
-    assert_animation_loads(landing, "TalosThrow-v2.gif", tmp_path / "profile")
+    assert_figure(dom, landing, f"TalosThrow-{LATEST}.gif")
+    assert_animation_loads(landing, f"TalosThrow-{LATEST}.gif", tmp_path / "profile")
 
     for name, last_action in (
         ("TalosThrow-v2", "w_rot_y[24]"),
