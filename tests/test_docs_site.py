@@ -44,6 +44,15 @@ def test_every_registered_id_has_an_env_page():
         assert f"../images/envs/{page.stem}.gif" in text, f"{page.name} shows no GIF of its id"
         assert ".. auto" in text, f"{page.name} renders no docstring card"
         assert re.search(rf"^{re.escape(page.stem)}$", index, re.M), f"{page.stem} not in envs/index.md"
+    # The index's table has one row per registered id, and its first sentence counts them.
+    rows = re.findall(r"^\| \[`(throwing/[^`]+)`\]", index, re.M)
+    assert sorted(rows) == ids, "envs/index.md's table must list every registered id once"
+    words = (
+        "zero one two three four five six seven eight nine ten eleven twelve thirteen fourteen fifteen"
+        " sixteen seventeen eighteen nineteen twenty"
+    ).split()
+    count = re.match(r"# Environments\n\n(\w+) Gymnasium ids", index)
+    assert count and words.index(count[1].lower()) == len(ids), "envs/index.md miscounts the ids"
 
 
 def test_api_reference_lists_every_module():
