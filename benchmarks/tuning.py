@@ -23,9 +23,9 @@ from __future__ import annotations
 
 import hashlib
 import json
-from collections.abc import Callable
+from collections.abc import Callable, Generator, Hashable, Mapping
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
 import numpy as np
 
@@ -125,12 +125,34 @@ def tune_joint(
     (``mean_throws_to_hit``, the minimised mean), with ``ci95`` where the trials kept per-target
     scores; besides ``score``, ``n_trials``, ``study`` and, with intervals, ``score_ci95`` and
     ``targets_per_trial``."""
+    return _drive(tune_joint_steps(study_name, ranges, out, n_trials, seed, identity, max_widen), score)
+
+
+Steps = Generator[dict[str, float], Any, dict[str, Any]]
+K = TypeVar("K", bound=Hashable)
+"""A tuning run step by step (:func:`tune_joint_steps`): it yields each trial's settings, is
+sent that trial's score, and returns the tuning's record."""
+
+
+def tune_joint_steps(
+    study_name: str,
+    ranges: dict[str, tuple[float, float]],
+    out: Path,
+    n_trials: int,
+    seed: int = 0,
+    identity: dict[str, Any] | None = None,
+    max_widen: int = 3,
+) -> Steps:
+    """:func:`tune_joint` one trial at a time: a generator that yields each trial's settings
+    ``{name: value}``, takes its score by ``send`` and returns the record. Each study is
+    sequential, so driving several of them side by side (:func:`tune_concurrently`) gives
+    every one the record it gets alone."""
     bounds = {name: [lo, hi] for name, (lo, hi) in ranges.items()}
     if not bounds:
         raise ValueError("tune_joint needs at least one setting to tune")
     tried = []
     while True:
-        result = _study(study_name, bounds, score, out, n_trials, seed, identity)
+        result = yield from _study(study_name, bounds, out, n_trials, seed, identity)
         tried.append({name: list(b) for name, b in bounds.items()})
         if not any(result["edges"].values()) or len(tried) > max_widen:
             break
@@ -144,6 +166,45 @@ def tune_joint(
             else:
                 bounds[name][1] = high * WIDEN
     return _result(result, tried)
+
+
+def _drive(steps: Steps, score: Callable[[dict[str, float]], Any]) -> dict[str, Any]:
+    """Run one tuning's steps, scoring each trial with ``score`` as it comes."""
+    return tune_concurrently({0: steps}, lambda trials: [score(values) for _, values in trials])[0]
+
+
+def tune_concurrently(
+    steps: Mapping[K, Steps],
+    evaluate: Callable[[list[tuple[K, dict[str, float]]]], list[Any]],
+) -> dict[K, dict[str, Any]]:
+    """Drive several tunings (:func:`tune_joint_steps`, by key) side by side: each round takes
+    the next trial of every unfinished one and scores them together, ``evaluate([(key,
+    settings), ...])`` returning the scores in order (one sweep call for all, so their trainings
+    run in parallel). Each study stays sequential, so every record equals the one it gets
+    alone. Returns the records by key, in the order of ``steps``."""
+    results: dict[K, dict[str, Any]] = {}
+    pending: dict[K, dict[str, float]] = {}
+    try:
+        for key, run in steps.items():
+            try:
+                pending[key] = next(run)
+            except StopIteration as stop:
+                results[key] = stop.value
+        while pending:
+            trials = list(pending.items())
+            scores = evaluate(trials)
+            if len(scores) != len(trials):
+                raise ValueError(f"evaluate returned {len(scores)} scores for {len(trials)} trials")
+            for (key, _), score in zip(trials, scores, strict=True):
+                try:
+                    pending[key] = steps[key].send(score)
+                except StopIteration as stop:
+                    results[key] = stop.value
+                    del pending[key]
+    finally:  # an interrupted trial is recorded as failed (as study.optimize does)
+        for run in steps.values():
+            run.close()
+    return {key: results[key] for key in steps}
 
 
 def _result(study: dict[str, Any], tried: list[dict[str, list[float]]]) -> dict[str, Any]:
@@ -216,12 +277,11 @@ def _study_name(study_name: str, bounds: dict[str, list[float]], identity: dict[
 def _study(
     study_name: str,
     bounds: dict[str, list[float]],
-    score: Callable[[dict[str, float]], Any],
     out: Path,
     n_trials: int,
     seed: int,
     identity: dict[str, Any] | None,
-) -> dict[str, Any]:
+) -> Steps:
     optuna = _optuna()
     name = _study_name(study_name, bounds, identity)
     out.mkdir(parents=True, exist_ok=True)
@@ -234,17 +294,18 @@ def _study(
         load_if_exists=True,
     )
     done = [t for t in study.trials if t.state == optuna.trial.TrialState.COMPLETE]
-
-    def objective(trial) -> float:
+    # ask / tell, one trial at a time: the trials study.optimize would run, in its order.
+    for _ in range(n_trials - len(done)):
+        trial = study.ask()
         values = {s: trial.suggest_float(s, lo, hi, log=True) for s, (lo, hi) in bounds.items()}
-        result = score(values)
-        if np.ndim(result) == 0:
-            return float(result)
-        trial.set_user_attr("scores", [float(x) for x in np.ravel(result)])
-        return float(np.mean(result))
-
-    if len(done) < n_trials:
-        study.optimize(objective, n_trials=n_trials - len(done))
+        try:
+            scored = yield values
+        except BaseException:  # closed or interrupted before its score came back
+            study.tell(trial, state=optuna.trial.TrialState.FAIL)
+            raise
+        if np.ndim(scored) != 0:
+            trial.set_user_attr("scores", [float(x) for x in np.ravel(scored)])
+        study.tell(trial, float(np.mean(scored)))
     done = sorted(
         (t for t in study.trials if t.state == optuna.trial.TrialState.COMPLETE), key=lambda t: t.number
     )[:n_trials]

@@ -143,6 +143,50 @@ def test_joint_tuning_widens_only_the_setting_whose_best_sits_at_an_edge(tmp_pat
         tune_joint("none", {}, score, tmp_path, 4)
 
 
+def test_tunings_side_by_side_get_the_records_they_get_alone(tmp_path):
+    """``tune_concurrently`` scores the next trial of every unfinished study in one call, and
+    each study (one widened, one not) ends with exactly the record ``tune_joint`` gives it
+    alone; an interruption marks the open trials failed and leaves the finished ones stored."""
+    pytest.importorskip("optuna")
+    import optuna
+
+    from benchmarks.tuning import tune_concurrently, tune_joint, tune_joint_steps
+
+    scores = {
+        "edge": lambda v: abs(np.log(v["a"] / 0.004)) + abs(np.log(v["b"] / 0.7)),
+        "inside": lambda v: (np.log(v["s"]) - 1.0) ** 2,
+    }
+    ranges = {"edge": {"a": (0.05, 10.0), "b": (0.05, 10.0)}, "inside": {"s": (0.1, 10.0)}}
+    alone = {k: tune_joint(k, ranges[k], scores[k], tmp_path / "alone", 8) for k in scores}
+    assert len(alone["edge"]["ranges_tried"]) >= 2 and alone["inside"]["ranges_tried"] == [[0.1, 10.0]]
+    batches = []
+
+    def evaluate(trials):
+        batches.append([key for key, _ in trials])
+        return [scores[key](values) for key, values in trials]
+
+    steps = {k: tune_joint_steps(k, ranges[k], tmp_path / "together", 8) for k in scores}
+    together = tune_concurrently(steps, evaluate)
+    assert json.dumps(together, sort_keys=True) == json.dumps(alone, sort_keys=True)
+    assert batches[0] == ["edge", "inside"] and len(batches) == 8 * len(alone["edge"]["ranges_tried"])
+
+    def interrupted(trials):
+        if len(batches) == 3:
+            raise KeyboardInterrupt
+        return evaluate(trials)
+
+    batches.clear()
+    with pytest.raises(KeyboardInterrupt):
+        tune_concurrently(
+            {k: tune_joint_steps(k, ranges[k], tmp_path / "cut", 8) for k in scores}, interrupted
+        )
+    storage = f"sqlite:///{(tmp_path / 'cut' / 'tuning.db').resolve()}"
+    names = [summary.study_name for summary in optuna.get_all_study_summaries(storage)]
+    states = [[t.state for t in optuna.load_study(study_name=n, storage=storage).trials] for n in names]
+    complete, fail = optuna.trial.TrialState.COMPLETE, optuna.trial.TrialState.FAIL
+    assert sorted(states) == [[complete, complete, complete, fail]] * 2
+
+
 def test_one_setting_tuning_keeps_its_format_and_study_key(tmp_path):
     """``tune`` is the one-setting case of ``tune_joint``: the same record, key for key, and its
     study named by the hash of ``{"setting", "low", "high", **identity}`` (so the one-setting
@@ -213,6 +257,39 @@ def test_tune_sb3_tunes_the_noise_with_the_learning_rate_on_one_step_spaces_only
     assert sb3_settings(fixed) == {"exploration": 0.47, "learning_rate": fixed["value"]}
     assert all(s["exploration"] == 0.47 for s in seen["latent-0.47"])
     assert fixed["study"] != latent["study"] != step["study"]
+
+
+def test_sb3_cells_tuned_side_by_side_equal_their_tunings_alone(tmp_path):
+    """``tune_sb3_cells`` (agents-x-spaces: every SB3 and contextual cell at once) gives each
+    cell the record ``tune_sb3`` gives it alone, and trains the cells' trials together."""
+    pytest.importorskip("optuna")
+    from benchmarks.experiments.common import tune_sb3, tune_sb3_cells
+    from benchmarks.protocol import SB3Run
+    from benchmarks.spaces import FirstThrow
+    from benchmarks.sweep import SweepRunner
+
+    first, env = FirstThrow("roundtrip", "AE_s"), "throwing/TalosThrow-v2"
+
+    def trial_of(space: str):
+        return lambda settings: SB3Run.of("ppo", space, env, 500, 8, settings, first, "D_AE")
+
+    spaces = ("latent", "joint_residual")
+    alone = {
+        s: tune_sb3(
+            SweepRunner(tmp_path / s, "local", 1), "toy", "ppo", s, trial_of(s), _toy_training, 6, 0, 1
+        )
+        for s in spaces
+    }
+    calls = []
+
+    def training(cell) -> dict:
+        calls.append(cell.space)
+        return _toy_training(cell)
+
+    runner = SweepRunner(tmp_path / "together", "local", 1)
+    together = tune_sb3_cells(runner, "toy", {s: ("ppo", s, trial_of(s)) for s in spaces}, training, 6, 0, 1)
+    assert json.dumps(together, sort_keys=True) == json.dumps(alone, sort_keys=True)
+    assert calls[:2] == list(spaces)  # the first round trains one trial of each cell
 
 
 def test_tuned_defaults_round_trip_and_the_shipped_file(tmp_path):

@@ -43,7 +43,7 @@ from benchmarks.experiments.common import (
     protocol_summary,
     sb3_settings,
     targets,
-    tune_sb3,
+    tune_sb3_cells,
     wilson_ci,
     write_csv,
     write_summary,
@@ -169,38 +169,50 @@ def run_cell(cell: Run | SB3Run) -> dict[str, Any]:
     }
 
 
-def _sb3(agent: str, space: str, config: Config, runner: SweepRunner) -> dict:
-    """One SB3 cell: its settings tuned (``common.tune_sb3``: the learning rate, and the initial
-    noise on one-step spaces unless ``sb3_exploration`` gives it), then ``sb3_seeds`` runs."""
+def _across(config: Config, runner: SweepRunner) -> dict[tuple[str, str], dict]:
+    """Every cell of the agents trained across targets (SB3, contextual), by ``(agent, space)``:
+    its settings tuned (``common.tune_sb3_cells``: the learning rate, and the initial noise on
+    one-step spaces unless ``sb3_exploration`` gives it), then ``sb3_seeds`` runs. The cells'
+    tunings run side by side and all their runs in one sweep, so ``--workers`` trains several
+    policies at once; each cell's record is the one it gets alone."""
+    keys = [(a, s) for a in config.agents if not agents.is_episodic(a) for s in across_spaces(a, config)]
 
-    def trial(settings: dict[str, Any]) -> SB3Run:
-        return sb3_cell(agent, space, config, config.seed + 500, settings)
+    def trial_of(agent: str, space: str):
+        def trial(settings: dict[str, Any]) -> SB3Run:
+            return sb3_cell(agent, space, config, config.seed + 500, settings)
 
-    tuned = tune_sb3(
+        return trial
+
+    tunings = tune_sb3_cells(
         runner,
         NAME,
-        agent,
-        space,
-        trial,
+        {(a, s): (a, s, trial_of(a, s)) for a, s in keys},
         run_cell,
         config.sb3_tune_trials,
         config.seed,
         exploration=config.sb3_exploration,
     )
-    # A tuning in which no trial landed validly chose its settings at random: say so.
-    tuned["tuning_landed"] = bool(tuned["score"] < NO_LANDING)
-    settings = sb3_settings(tuned)
-    cells = [sb3_cell(agent, space, config, config.seed + k, settings) for k in range(config.sb3_seeds)]
-    rs = runner.run(NAME, cells, run_cell, counted=True)
-    hits, n = sum(r["grid_hits"] for r in rs), sum(r["grid_n"] for r in rs)
-    lo, hi = wilson_ci(hits, n)
-    return {
-        "hit_rate": hits / n,
-        "ci95": [lo, hi],
-        "median_error_m": float(np.median([r["grid_median_error_m"] for r in rs])),
-        "tuned": tuned,
-        "per_run_grid_errors_m": [r["grid_errors_m"] for r in rs],
-    }
+    runs = {}
+    for key in keys:
+        tuned = tunings[key]
+        # A tuning in which no trial landed validly chose its settings at random: say so.
+        tuned["tuning_landed"] = bool(tuned["score"] < NO_LANDING)
+        settings = sb3_settings(tuned)
+        runs[key] = [sb3_cell(*key, config, config.seed + k, settings) for k in range(config.sb3_seeds)]
+    results = iter(runner.run(NAME, [c for key in keys for c in runs[key]], run_cell, counted=True))
+    entries = {}
+    for key in keys:
+        rs = [next(results) for _ in runs[key]]
+        hits, n = sum(r["grid_hits"] for r in rs), sum(r["grid_n"] for r in rs)
+        lo, hi = wilson_ci(hits, n)
+        entries[key] = {
+            "hit_rate": hits / n,
+            "ci95": [lo, hi],
+            "median_error_m": float(np.median([r["grid_median_error_m"] for r in rs])),
+            "tuned": tunings[key],
+            "per_run_grid_errors_m": [r["grid_errors_m"] for r in rs],
+        }
+    return entries
 
 
 def _across_views(by_space: dict[str, dict]) -> dict[str, Any]:
@@ -314,6 +326,7 @@ def run(config: Config, out: Path, backend: str = "local", workers: int | None =
     rows, run_rows = [], []
     views: list[tuple[str, dict]] = []  # rliable's views of each episodic table
     spaces = {s: SpaceChoice(s, config.env) for s in config.spaces}
+    trained = _across(config, runner)  # every SB3 and contextual cell, tuned side by side
     for agent in config.agents:
         if agents.is_episodic(agent):
             runs = _episodic(config, agent, spaces, FIRST, (3, 4), NAME, runner)
@@ -339,7 +352,7 @@ def run(config: Config, out: Path, backend: str = "local", workers: int | None =
         else:
             table[agent] = {}
             for s in across_spaces(agent, config):
-                entry = _sb3(agent, s, config, runner)
+                entry = trained[(agent, s)]
                 table[agent][s] = entry
                 rows.append(
                     {

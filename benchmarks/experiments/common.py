@@ -7,10 +7,10 @@ import csv
 import dataclasses
 import io
 import os
-from collections.abc import Callable
+from collections.abc import Callable, Hashable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Self
+from typing import Any, Self, TypeVar
 
 import numpy as np
 
@@ -27,7 +27,7 @@ from benchmarks.stats import (
     two_level_bootstrap,
 )
 from benchmarks.sweep import SweepRunner
-from benchmarks.tuning import chosen, tune, tune_joint
+from benchmarks.tuning import chosen, tune, tune_concurrently, tune_joint_steps
 from throwing_env.env import TARGET_AREA
 from throwing_env.io import write_bytes_atomic, write_json_atomic
 
@@ -330,33 +330,61 @@ def tune_sb3(
     learner's own there, and a given ``exploration`` is ignored). ``exploration`` given
     (``sb3_exploration``, the override): the noise is fixed to it, only the agent's own setting
     is tuned, and the record says so (``given``; such tunings are not shipped as defaults).
-    :func:`sb3_settings` gives the runs' settings."""
-    setting, low, high = agents.spec(agent).tune
-    ranges = {setting: (low, high)}
-    given = {}
-    if explores_in_data_units(agent, space):
-        if exploration is None:
-            ranges["exploration"] = EXPLORATION
-        else:
-            given = {"exploration": exploration}
+    :func:`sb3_settings` gives the runs' settings. :func:`tune_sb3_cells` tunes several cells
+    side by side."""
+    cells = {0: (agent, space, trial)}
+    return tune_sb3_cells(runner, name, cells, fn, n_trials, seed, max_widen, exploration)[0]
 
-    def score(values: dict[str, float]) -> float:
-        return sb3_score(runner.run(f"{name}-tune", [trial({**given, **values})], fn)[0])
 
-    tuned = tune_joint(
-        f"{name}-{agent}-{space}",
-        ranges,
-        score,
-        runner.out,
-        n_trials,
-        seed=seed,
-        identity={"cell": trial(given).as_dict()},
-        max_widen=max_widen,
-    )
-    tuned["score_name"] = "grid median error (m), tuning seed"
-    if given:
-        tuned["given"] = given
-    return tuned
+K = TypeVar("K", bound=Hashable)
+
+
+def tune_sb3_cells(
+    runner: SweepRunner,
+    name: str,
+    cells: Mapping[K, tuple[str, str, Callable[[dict[str, Any]], SB3Run]]],
+    fn: Callable[[SB3Run], dict[str, Any]],
+    n_trials: int,
+    seed: int,
+    max_widen: int = 3,
+    exploration: float | None = None,
+) -> dict[K, dict[str, Any]]:
+    """:func:`tune_sb3` of every ``(agent, space, trial)`` of ``cells`` (by key), side by side:
+    each round trains the next trial of every unfinished study in one sweep call, so the
+    trainings of different cells run in parallel (one study's trials depend on each other and
+    run one after another). Every record equals the one :func:`tune_sb3` gives that cell alone
+    (:func:`benchmarks.tuning.tune_concurrently`)."""
+    given: dict[K, dict[str, float]] = {}
+    steps = {}
+    for key, (agent, space, trial) in cells.items():
+        setting, low, high = agents.spec(agent).tune
+        ranges = {setting: (low, high)}
+        given[key] = {}
+        if explores_in_data_units(agent, space):
+            if exploration is None:
+                ranges["exploration"] = EXPLORATION
+            else:
+                given[key] = {"exploration": exploration}
+        steps[key] = tune_joint_steps(
+            f"{name}-{agent}-{space}",
+            ranges,
+            runner.out,
+            n_trials,
+            seed=seed,
+            identity={"cell": trial(given[key]).as_dict()},
+            max_widen=max_widen,
+        )
+
+    def evaluate(trials: list[tuple[K, dict[str, float]]]) -> list[float]:
+        runs = [cells[key][2]({**given[key], **values}) for key, values in trials]
+        return [sb3_score(r) for r in runner.run(f"{name}-tune", runs, fn)]
+
+    records = tune_concurrently(steps, evaluate)
+    for key, tuned in records.items():
+        tuned["score_name"] = "grid median error (m), tuning seed"
+        if given[key]:
+            tuned["given"] = given[key]
+    return records
 
 
 def sb3_settings(tuned: dict[str, Any]) -> dict[str, float]:
