@@ -285,17 +285,24 @@ def _study(
     optuna = _optuna()
     name = _study_name(study_name, bounds, identity)
     out.mkdir(parents=True, exist_ok=True)
-    sampler = optuna.samplers.TPESampler(seed=seed, n_startup_trials=max(1, n_trials // 2))
+
+    def sampler(k: int):
+        # The sampler of the study's k-th completed trial, seeded by (seed, k): a study resumed
+        # after an interruption draws what an uninterrupted one draws (one sampler's own random
+        # stream would start again at the resume). TPE after a random first half.
+        trial_seed = int(np.random.SeedSequence([seed, k]).generate_state(1)[0])
+        return optuna.samplers.TPESampler(seed=trial_seed, n_startup_trials=max(1, n_trials // 2))
+
     study = optuna.create_study(
         study_name=name,
         storage=f"sqlite:///{(out / 'tuning.db').resolve()}",
-        sampler=sampler,
+        sampler=sampler(0),
         direction="minimize",
         load_if_exists=True,
     )
     done = [t for t in study.trials if t.state == optuna.trial.TrialState.COMPLETE]
-    # ask / tell, one trial at a time: the trials study.optimize would run, in its order.
-    for _ in range(n_trials - len(done)):
+    for k in range(len(done), n_trials):  # ask / tell, one trial at a time
+        study.sampler = sampler(k)
         trial = study.ask()
         values = {s: trial.suggest_float(s, lo, hi, log=True) for s, (lo, hi) in bounds.items()}
         try:

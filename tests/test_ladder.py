@@ -187,6 +187,33 @@ def test_tunings_side_by_side_get_the_records_they_get_alone(tmp_path):
     assert sorted(states) == [[complete, complete, complete, fail]] * 2
 
 
+@pytest.mark.parametrize("cut", [3, 6])  # in the random first half, in the TPE half
+def test_a_tuning_resumed_after_an_interruption_equals_an_uninterrupted_one(tmp_path, cut):
+    """The same seed gives the same tuning however often it was interrupted: each trial's
+    sampler is seeded by its place in the study, so the resumed study draws what the
+    uninterrupted one drew (the interrupted trial is recorded as failed and run again)."""
+    pytest.importorskip("optuna")
+    from benchmarks.tuning import tune_joint
+
+    def score(v):
+        return (np.log(v["s"]) - 1.0) ** 2
+
+    ranges = {"s": (0.1, 10.0)}
+    whole = tune_joint("resume", ranges, score, tmp_path / "whole", 8)
+    assert whole["ranges_tried"] == [[0.1, 10.0]]  # one study: its every trial is in the record
+    calls = []
+
+    def interrupted(v):
+        calls.append(v)
+        if len(calls) == cut:
+            raise KeyboardInterrupt
+        return score(v)
+
+    with pytest.raises(KeyboardInterrupt):
+        tune_joint("resume", ranges, interrupted, tmp_path / "cut", 8)
+    assert json.dumps(tune_joint("resume", ranges, score, tmp_path / "cut", 8)) == json.dumps(whole)
+
+
 def test_one_setting_tuning_keeps_its_format_and_study_key(tmp_path):
     """``tune`` is the one-setting case of ``tune_joint``: the same record, key for key, and its
     study named by the hash of ``{"setting", "low", "high", **identity}`` (so the one-setting
