@@ -27,7 +27,7 @@ from benchmarks.stats import (
     two_level_bootstrap,
 )
 from benchmarks.sweep import SweepRunner
-from benchmarks.tuning import chosen, tune, tune_concurrently, tune_joint_steps
+from benchmarks.tuning import chosen, tune_concurrently, tune_joint_steps
 from throwing_env.env import TARGET_AREA
 from throwing_env.io import write_bytes_atomic, write_json_atomic
 
@@ -165,44 +165,50 @@ def episodic_protocol(protocol: EpisodicProtocol, runner: SweepRunner) -> dict[s
     if overlap:
         raise ValueError(f"tuning and evaluation targets overlap: {sorted(overlap)}")
     setting, low, high = agents.spec(p.agent).tune
-    out_by_label: dict[str, dict[str, Any]] = {}
-    for label, choice in p.spaces.items():
-        base = space_run(p.agent, choice, p.first, p.budget, p.scale_data, p.eval_targets[0], p.unwritten)
+    bases = {
+        label: space_run(p.agent, choice, p.first, p.budget, p.scale_data, p.eval_targets[0], p.unwritten)
+        for label, choice in p.spaces.items()
+    }
 
-        def make_cells(
-            ts: np.ndarray, value: float, seeds: range, stream: int, base: Run = base
-        ) -> list[Run]:
-            return make_runs(base, ts, {setting: value}, seeds, stream, p.seed)
+    def make_cells(label: str, ts: np.ndarray, value: float, seeds: range, stream: int) -> list[Run]:
+        return make_runs(bases[label], ts, {setting: value}, seeds, stream, p.seed)
 
-        def score(value: float, make_cells=make_cells) -> np.ndarray:
-            """Per-target throws to hit (one run per tuning target): the tuning's mean and its interval."""
-            rs = runner.run(f"{p.name}-tune", make_cells(p.tune_targets, value, range(1), 1), run_search)
-            return iterations(rs, p.budget)
+    def evaluate(trials: list[tuple[str, dict[str, float]]]) -> list[np.ndarray]:
+        """Per-target throws to hit (one run per tuning target) of each trial: its score and its
+        interval. The trials of all the spaces' studies run in one sweep."""
+        cells = [make_cells(label, p.tune_targets, values[setting], range(1), 1) for label, values in trials]
+        rs = iter(runner.run(f"{p.name}-tune", [c for cs in cells for c in cs], run_search))
+        return [iterations([next(rs) for _ in cs], p.budget) for cs in cells]
 
-        if p.tune_trials == 0:  # untuned: the agent's own default (e.g. CMA-ES as it is meant to run)
-            tuned = untuned(p.agent)
-        else:
-            identity = {"cell": base.identity(), "targets": p.tune_targets.tolist()}
-            tuned = tune(
+    # Each space's study is sequential, the spaces' studies run side by side: every record is
+    # the one the space's tuning gets alone (benchmarks.tuning.tune_concurrently).
+    if p.tune_trials == 0:  # untuned: the agent's own default (e.g. CMA-ES as it is meant to run)
+        tunings = {label: untuned(p.agent) for label in p.spaces}
+    else:
+        steps = {
+            label: tune_joint_steps(
                 f"{p.name}-{p.agent}-{label}",
-                setting,
-                low,
-                high,
-                score,
+                {setting: (low, high)},
                 runner.out,
                 p.tune_trials,
                 seed=p.seed,
-                identity=identity,
+                identity={"cell": bases[label].identity(), "targets": p.tune_targets.tolist()},
             )
-        cs = make_cells(p.eval_targets, tuned["value"], range(p.n_seeds), 0)
-        results = runner.run(p.name, cs, run_search, counted=True)
-        its = iterations(results, p.budget).reshape(p.n_seeds, len(p.eval_targets))
+            for label in p.spaces
+        }
+        tunings = tune_concurrently(steps, evaluate)
+    seeds = range(p.n_seeds)
+    runs = {label: make_cells(label, p.eval_targets, t["value"], seeds, 0) for label, t in tunings.items()}
+    results = iter(runner.run(p.name, [c for cs in runs.values() for c in cs], run_search, counted=True))
+    out_by_label: dict[str, dict[str, Any]] = {}
+    for label, cs in runs.items():
+        rs = [next(results) for _ in cs]
         out_by_label[label] = {
-            "scale": base.scale,
-            "tuned": tuned,
+            "scale": bases[label].scale,
+            "tuned": tunings[label],
             "cells": cs,
-            "results": results,
-            "iterations": its,
+            "results": rs,
+            "iterations": iterations(rs, p.budget).reshape(p.n_seeds, len(p.eval_targets)),
         }
     return out_by_label
 
