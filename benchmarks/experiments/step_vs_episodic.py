@@ -35,7 +35,7 @@ import agents
 from benchmarks.experiments.common import (
     ExperimentConfig,
     sb3_settings,
-    tune_sb3,
+    tune_sb3_cells,
     wilson_ci,
     write_csv,
     write_summary,
@@ -145,31 +145,51 @@ def run_cell(cell: SB3Run) -> dict[str, Any]:
     }
 
 
-def _cell_entry(agent: str, space: str, config: Config, runner: SweepRunner) -> dict:
-    """Tune the learning rate (and on the one-step space the initial noise with it,
-    ``common.tune_sb3``) on ``tune_budget`` throws, then ``n_seeds`` runs to the largest
-    checkpoint, each evaluated at every checkpoint."""
+def _entries(config: Config, runner: SweepRunner) -> dict[tuple[str, str], dict]:
+    """Every (agent, space): the learning rate tuned (and on the one-step space the initial
+    noise with it, ``common.tune_sb3_cells``: the cells' studies side by side) on
+    ``tune_budget`` throws, then ``n_seeds`` runs to the largest checkpoint, each evaluated at
+    every checkpoint (all cells' runs in one sweep)."""
+    keys = [(a, s) for a in config.agents for s in config.spaces]
 
-    def trial(settings: dict[str, Any]) -> SB3Run:
-        return sb3_cell(agent, space, config, config.seed + 500, settings, config.tune_budget[agent])
+    def trial_of(agent: str, space: str):
+        def trial(settings: dict[str, Any]) -> SB3Run:
+            return sb3_cell(agent, space, config, config.seed + 500, settings, config.tune_budget[agent])
 
-    tuned = tune_sb3(
+        return trial
+
+    trials = {key: trial_of(*key) for key in keys}
+    tunings = tune_sb3_cells(
         runner,
         NAME,
-        agent,
-        space,
-        trial,
+        {key: (*key, trials[key]) for key in keys},
         run_cell,
         config.tune_trials,
         config.seed,
         config.tune_max_widen,
         exploration=config.sb3_exploration,
     )
-    best = runner.run(f"{NAME}-tune", [trial(sb3_settings(tuned))], run_cell)[0]
+    # The best trial's training again (read back from the tuning's cells): did it land?
+    chosen = [trials[k](sb3_settings(tunings[k])) for k in keys]
+    best = dict(zip(keys, runner.run(f"{NAME}-tune", chosen, run_cell), strict=True))
+    settings = {k: {**sb3_settings(tunings[k]), "eval_at": list(config.checkpoints[k[0]])} for k in keys}
+    cells = {}
+    for agent, space in keys:
+        last = config.checkpoints[agent][-1]
+        cells[agent, space] = [
+            sb3_cell(agent, space, config, config.seed + i, settings[agent, space], last)
+            for i in range(config.n_seeds)
+        ]
+    results = iter(runner.run(NAME, [c for k in keys for c in cells[k]], run_cell, counted=True))
+    entries = {}
+    for k in keys:
+        entries[k] = _entry(config, k[0], tunings[k], best[k], settings[k], [next(results) for _ in cells[k]])
+    return entries
+
+
+def _entry(config: Config, agent: str, tuned: dict, best: dict, settings: dict, rs: list[dict]) -> dict:
+    """One cell's learning curve and tuning record, from its best tuning trial and its runs."""
     at = tuple(config.checkpoints[agent])
-    settings = {**sb3_settings(tuned), "eval_at": list(at)}
-    cells = [sb3_cell(agent, space, config, config.seed + k, settings, at[-1]) for k in range(config.n_seeds)]
-    rs = runner.run(NAME, cells, run_cell, counted=True)
     curve = []
     for i, throws in enumerate(at):
         evs = [r["evaluations"][i] for r in rs]
@@ -286,10 +306,11 @@ def run(config: Config, out: Path, backend: str = "local", workers: int | None =
     runner = SweepRunner(out, backend, workers, progress)
     table: dict[str, dict[str, Any]] = {}
     rows = []
+    entries = _entries(config, runner)  # every cell, tuned side by side
     for agent in config.agents:
         table[agent] = {}
         for space in config.spaces:
-            entry = _cell_entry(agent, space, config, runner)
+            entry = entries[agent, space]
             table[agent][space] = entry
             for c in entry["curve"]:
                 rows.append(
