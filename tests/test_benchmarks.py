@@ -98,6 +98,11 @@ def test_quick_experiments_write_results(name, tmp_path):
     actual = sorted(summary) if name == "throughput" else make_golden.exact(make_golden.drop_timing(summary))
     d = make_golden.first_difference(golden, json.loads(json.dumps(actual)))
     assert d is None, f"differs from golden at {d}"
+    module = importlib.import_module(EXPERIMENTS[name])
+    if hasattr(module, "cells"):  # the CLI's progress total: every cell the run counts, once
+        counted: list[int] = []  # rerun from the cells just written: cached cells count too
+        module.run(module.Config.quick(), tmp_path, workers=1, progress=counted.append)
+        assert len(counted) == len(module.cells(module.Config.quick())), "the progress bar's total is wrong"
     if name != "throughput":
         assert (tmp_path / f"{name}.csv").exists()
     else:  # both floors and the batch rounds, each measured in this one run
