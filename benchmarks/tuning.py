@@ -7,7 +7,11 @@ throws to the first hit (a miss counts as budget + 1). The trials' runs are swee
 (cached per cell), the study lives in ``out/tuning.db`` (SQLite): a rerun resumes both. The
 sensitivity curve (score against the scalar, every trial) is returned for the report.
 Several settings can be tuned together in one study (:func:`tune_joint`: SB3's learning rate
-and initial noise), the edge rule applied to each; :func:`tune` is its one-setting case.
+and initial noise), the edge rule applied to each; :func:`tune` is its one-setting case. A study's
+trials run one after another; several studies run side by side (:func:`tune_joint_steps`,
+:func:`tune_concurrently`), each getting the record it gets alone. Each trial's sampler is
+seeded by the study's seed and the trial's place in it, so a resumed study equals an
+uninterrupted one.
 
 A trial that keeps its per-target scores (the episodic agents' tunings) gets a 95 % interval of
 its score, bootstrapped over the targets. The best value's interval either excludes every other
@@ -128,8 +132,8 @@ def tune_joint(
     return _drive(tune_joint_steps(study_name, ranges, out, n_trials, seed, identity, max_widen), score)
 
 
-Steps = Generator[dict[str, float], Any, dict[str, Any]]
 K = TypeVar("K", bound=Hashable)
+Steps = Generator[dict[str, float], Any, dict[str, Any]]
 """A tuning run step by step (:func:`tune_joint_steps`): it yields each trial's settings, is
 sent that trial's score, and returns the tuning's record."""
 
