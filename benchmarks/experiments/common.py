@@ -155,8 +155,9 @@ def episodic_protocol(protocol: EpisodicProtocol, runner: SweepRunner) -> dict[s
     """The protocol for one episodic agent over labelled spaces: exploration scale from
     ``scale_data``, the agent's scalar tuned with ``tune_trials`` trials on ``tune_targets``
     (0: the agent's default, untuned), then ``n_seeds`` runs on each evaluation target with the
-    tuned value. Returns per label: ``scale``, ``tuned``, ``cells`` (its runs) and
-    ``results`` (seed-major), and ``iterations`` as a ``(seeds, targets)`` array."""
+    tuned value. The spaces' studies run side by side and their evaluation runs in one sweep;
+    each space gets the tuning it gets alone. Returns per label: ``scale``, ``tuned``, ``cells``
+    (its runs) and ``results`` (seed-major), and ``iterations`` as a ``(seeds, targets)`` array."""
     p = protocol
     require_rliable()
     overlap = {tuple(t) for t in np.round(p.tune_targets, 9).tolist()} & {
