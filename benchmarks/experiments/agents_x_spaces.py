@@ -38,7 +38,6 @@ from benchmarks.experiments.common import (
     EpisodicProtocol,
     ExperimentConfig,
     SpaceChoice,
-    default_setting,
     episodic_protocol,
     make_runs,
     protocol_rows,
@@ -303,21 +302,21 @@ def _space_entry(summary: dict, s: str) -> dict:
 
 
 def cells(config: Config) -> list[Run | SB3Run]:
-    """Every evaluation cell that ``run`` counts, at the agents' default settings (``run`` uses
-    the tuned ones): the episodic runs (the gap scenario's included) and the runs of the agents
-    trained across targets. The CLI's progress bar counts them."""
+    """Every evaluation cell that ``run`` counts, at the agents' own defaults (``run`` uses the
+    tuned settings; an agent need not have a default of its tuned setting): the episodic runs
+    (the gap scenario's included) and the runs of the agents trained across targets. The CLI's
+    progress bar counts them."""
     episodic = [a for a in config.agents if agents.is_episodic(a)]
     gap = {s: SpaceChoice(s, GAP_ENV, gpr="gpr_ae" if s == "residual" else None) for s in config.gap_spaces}
     plain = {s: SpaceChoice(s, config.env) for s in config.spaces}
     runs: list[Run | SB3Run] = []
     scenarios = ((plain, FIRST, 3, ()), (gap, FirstThrow("gpr"), 5, ("first_codec",)))
     for agent in episodic:
-        settings = {agents.spec(agent).tune[0]: default_setting(agent)}
         for spaces, first, stream, unwritten in scenarios:
             ts = targets(config.seed, stream, config.n_targets)
             for choice in spaces.values():
                 base = space_run(agent, choice, first, config.budget, config.scale_data, ts[0], unwritten)
-                runs += make_runs(base, ts, settings, range(config.n_seeds), 0, config.seed)
+                runs += make_runs(base, ts, {}, range(config.n_seeds), 0, config.seed)
     runs += [
         sb3_cell(a, s, config, config.seed + k, {})
         for a in config.agents

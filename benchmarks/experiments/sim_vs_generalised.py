@@ -19,12 +19,10 @@ from typing import Any
 
 import numpy as np
 
-import agents
 from benchmarks.experiments.common import (
     EpisodicProtocol,
     ExperimentConfig,
     SpaceChoice,
-    default_setting,
     episodic_protocol,
     iterations,
     make_runs,
@@ -76,8 +74,9 @@ SPACES = {
 
 
 def cells(config: Config) -> list[Run]:
-    """The evaluation runs at the agent's default setting (``run`` uses the tuned value)."""
-    settings = {agents.spec(config.agent).tune[0]: default_setting(config.agent)}
+    """The evaluation runs at the agent's own defaults (``run`` uses the tuned value; an agent
+    need not have a default of its tuned setting): what the CLI's progress bar counts."""
+    settings: dict[str, float] = {}
     return [
         c
         for sp in SPACES.values()
