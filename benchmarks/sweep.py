@@ -15,16 +15,18 @@ from __future__ import annotations
 import hashlib
 import json
 import os
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Hashable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
 from joblib import Parallel, delayed
 
 import agents
 from benchmarks import spaces
 from throwing_env.io import hold_folder, write_json_atomic
+
+K = TypeVar("K", bound=Hashable)
 
 BACKENDS = ("local", "ray")
 Cell = Any
@@ -156,3 +158,15 @@ class SweepRunner:
         """:func:`run_sweep` of ``cells``; ``counted``: its cells advance the progress bar."""
         progress = self.progress if counted else None
         return run_sweep(experiment, cells, fn, self.out, self.backend, self.workers, progress)
+
+    def run_groups(
+        self,
+        experiment: str,
+        groups: Mapping[K, Sequence[Cell]],
+        fn: Callable[[Cell], dict[str, Any]],
+        counted: bool = False,
+    ) -> dict[K, list[dict[str, Any]]]:
+        """:meth:`run` of every group's cells in one sweep (so they run in parallel), the results
+        given back by group, in each group's order."""
+        results = iter(self.run(experiment, [c for cells in groups.values() for c in cells], fn, counted))
+        return {key: [next(results) for _ in cells] for key, cells in groups.items()}

@@ -46,6 +46,20 @@ def test_sweep_local_backend_in_parallel(tmp_path):
         run_sweep("par", [], square, tmp_path, backend="slurm")
 
 
+def test_sweep_groups_come_back_by_group_from_one_sweep(tmp_path):
+    """``SweepRunner.run_groups``: the groups' cells in one parallel sweep, each group's results
+    in its own order (an empty group included)."""
+    from benchmarks.sweep import SweepRunner
+
+    counted = []
+    runner = SweepRunner(tmp_path, "local", 2, counted.append)
+    groups = {"b": [{"x": 3}, {"x": 1}], "a": [], "c": [{"x": 2}]}
+    results = runner.run_groups("grp", groups, square, counted=True)
+    assert list(results) == ["b", "a", "c"]
+    assert {k: [r["value"] for r in rs] for k, rs in results.items()} == {"b": [9, 1], "a": [], "c": [4]}
+    assert len(counted) == 3
+
+
 PROTOCOL = (
     "anova_p",
     "mannwhitney_p",

@@ -62,6 +62,10 @@ NAME = "agents-x-spaces"
 FIRST = FirstThrow("roundtrip", "AE_s")
 RADII = np.round(np.arange(1, 26) * 0.02, 2)
 """Landing-error radii (m) of the performance profiles of the agents trained across targets."""
+EVAL_STREAMS, GAP_STREAMS = (3, 4), (5, 6)
+"""The target streams (evaluation, tuning) of the episodic runs and of the gap scenario's."""
+GAP_FIRST, GAP_UNWRITTEN = FirstThrow("gpr"), ("first_codec",)
+"""The gap scenario's first throw, and the field its cells are keyed without (their caches)."""
 
 
 @dataclass(frozen=True)
@@ -201,10 +205,10 @@ def _across(config: Config, runner: SweepRunner) -> dict[tuple[str, str], dict]:
         tuned["tuning_landed"] = bool(tuned["score"] < NO_LANDING)
         settings = sb3_settings(tuned)
         runs[key] = [sb3_cell(*key, config, config.seed + k, settings) for k in range(config.sb3_seeds)]
-    results = iter(runner.run(NAME, [c for key in keys for c in runs[key]], run_cell, counted=True))
+    results = runner.run_groups(NAME, runs, run_cell, counted=True)
     entries = {}
     for key in keys:
-        rs = [next(results) for _ in runs[key]]
+        rs = results[key]
         hits, n = sum(r["grid_hits"] for r in rs), sum(r["grid_n"] for r in rs)
         lo, hi = wilson_ci(hits, n)
         entries[key] = {
@@ -229,22 +233,24 @@ def _across_views(by_space: dict[str, dict]) -> dict[str, Any]:
     return error_views(errors, pairs, RADII)
 
 
+def _gap_spaces(config: Config) -> dict[str, SpaceChoice]:
+    """The gap scenario's spaces: on the reality gap, the residual space relative to the
+    simulation GPR (so its zero is the first throw)."""
+    return {s: SpaceChoice(s, GAP_ENV, gpr="gpr_ae" if s == "residual" else None) for s in config.gap_spaces}
+
+
 def _gap_scenario(config: Config, runner: SweepRunner, views: list[tuple[str, dict]]) -> dict:
     """Per episodic agent: the protocol on the reality-gap env in ``gap_spaces``, every run
     starting from the simulation GPR's throw for its target (``first="gpr"``); the residual
     space is relative to that same simulation GPR, so its zero is the first throw."""
-    spaces = {
-        s: SpaceChoice(s, GAP_ENV, gpr="gpr_ae" if s == "residual" else None) for s in config.gap_spaces
-    }
+    spaces = _gap_spaces(config)
     scenario: dict[str, Any] = {
         "env": GAP_ENV,
         "first": "gpr_ae: the simulation GPR's throw for each target",
     }
     for agent in (a for a in config.agents if agents.is_episodic(a)):
         # The scenario's runs are keyed without a first_codec (their cached cells and studies).
-        runs = _episodic(
-            config, agent, spaces, FirstThrow("gpr"), (5, 6), f"{NAME}-gap", runner, ("first_codec",)
-        )
+        runs = _episodic(config, agent, spaces, GAP_FIRST, GAP_STREAMS, f"{NAME}-gap", runner, GAP_UNWRITTEN)
         labels = list(spaces)
         pairs = [(labels[-1], labels[0])] if len(labels) > 1 else [(labels[0], labels[0])]
         summary = protocol_summary(runs, config.budget, pairs)
@@ -307,12 +313,12 @@ def cells(config: Config) -> list[Run | SB3Run]:
     (the gap scenario's included) and the runs of the agents trained across targets. The CLI's
     progress bar counts them."""
     episodic = [a for a in config.agents if agents.is_episodic(a)]
-    gap = {s: SpaceChoice(s, GAP_ENV, gpr="gpr_ae" if s == "residual" else None) for s in config.gap_spaces}
     plain = {s: SpaceChoice(s, config.env) for s in config.spaces}
     runs: list[Run | SB3Run] = []
-    scenarios = ((plain, FIRST, 3, ()), (gap, FirstThrow("gpr"), 5, ("first_codec",)))
+    gap = _gap_spaces(config)
+    scenarios = ((plain, FIRST, EVAL_STREAMS, ()), (gap, GAP_FIRST, GAP_STREAMS, GAP_UNWRITTEN))
     for agent in episodic:
-        for spaces, first, stream, unwritten in scenarios:
+        for spaces, first, (stream, _), unwritten in scenarios:
             ts = targets(config.seed, stream, config.n_targets)
             for choice in spaces.values():
                 base = space_run(agent, choice, first, config.budget, config.scale_data, ts[0], unwritten)
@@ -346,7 +352,7 @@ def run(config: Config, out: Path, backend: str = "local", workers: int | None =
     trained = _across(config, runner)  # every SB3 and contextual cell, tuned side by side
     for agent in config.agents:
         if agents.is_episodic(agent):
-            runs = _episodic(config, agent, spaces, FIRST, (3, 4), NAME, runner)
+            runs = _episodic(config, agent, spaces, FIRST, EVAL_STREAMS, NAME, runner)
             pairs = [(s, config.spaces[0]) for s in config.spaces[1:]] or [(config.spaces[0],) * 2]
             summary = protocol_summary(runs, config.budget, pairs)
             views.append((agent, summary))

@@ -177,9 +177,12 @@ def episodic_protocol(protocol: EpisodicProtocol, runner: SweepRunner) -> dict[s
     def evaluate(trials: list[tuple[str, dict[str, float]]]) -> list[np.ndarray]:
         """Per-target throws to hit (one run per tuning target) of each trial: its score and its
         interval. The trials of all the spaces' studies run in one sweep."""
-        cells = [make_cells(label, p.tune_targets, values[setting], range(1), 1) for label, values in trials]
-        rs = iter(runner.run(f"{p.name}-tune", [c for cs in cells for c in cs], run_search))
-        return [iterations([next(rs) for _ in cs], p.budget) for cs in cells]
+        # One trial per unfinished study in a round: the space labels the trial.
+        cells = {
+            label: make_cells(label, p.tune_targets, values[setting], range(1), 1) for label, values in trials
+        }
+        results = runner.run_groups(f"{p.name}-tune", cells, run_search)
+        return [iterations(results[label], p.budget) for label, _ in trials]
 
     # Each space's study is sequential, the spaces' studies run side by side: every record is
     # the one the space's tuning gets alone (benchmarks.tuning.tune_concurrently).
@@ -200,10 +203,10 @@ def episodic_protocol(protocol: EpisodicProtocol, runner: SweepRunner) -> dict[s
         tunings = tune_concurrently(steps, evaluate)
     seeds = range(p.n_seeds)
     runs = {label: make_cells(label, p.eval_targets, t["value"], seeds, 0) for label, t in tunings.items()}
-    results = iter(runner.run(p.name, [c for cs in runs.values() for c in cs], run_search, counted=True))
+    results = runner.run_groups(p.name, runs, run_search, counted=True)
     out_by_label: dict[str, dict[str, Any]] = {}
     for label, cs in runs.items():
-        rs = [next(results) for _ in cs]
+        rs = results[label]
         out_by_label[label] = {
             "scale": bases[label].scale,
             "tuned": tunings[label],

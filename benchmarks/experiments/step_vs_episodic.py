@@ -180,11 +180,8 @@ def _entries(config: Config, runner: SweepRunner) -> dict[tuple[str, str], dict]
             sb3_cell(agent, space, config, config.seed + i, settings[agent, space], last)
             for i in range(config.n_seeds)
         ]
-    results = iter(runner.run(NAME, [c for k in keys for c in cells[k]], run_cell, counted=True))
-    entries = {}
-    for k in keys:
-        entries[k] = _entry(config, k[0], tunings[k], best[k], settings[k], [next(results) for _ in cells[k]])
-    return entries
+    results = runner.run_groups(NAME, cells, run_cell, counted=True)
+    return {k: _entry(config, k[0], tunings[k], best[k], settings[k], results[k]) for k in keys}
 
 
 def _entry(config: Config, agent: str, tuned: dict, best: dict, settings: dict, rs: list[dict]) -> dict:
