@@ -23,7 +23,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
-from agents.base import Agent, History
+from agents.base import Agent, History, TrainingDiverged
 from agents.cmaes import CMAES, CMAESConfig
 from agents.power import PoWER, PoWERConfig
 from agents.sb3 import SB3Agent, SB3Config
@@ -168,6 +168,7 @@ __all__ = [
     "Agent",
     "AgentSpec",
     "History",
+    "TrainingDiverged",
     "install",
     "is_episodic",
     "make",

@@ -74,6 +74,17 @@ Progress = Callable[[History], None]
 """Called with the history after every recorded throw."""
 
 
+class TrainingDiverged(RuntimeError):
+    """A learner's parameters became non-finite (NaN or inf) during training, as a too large
+    learning rate can make them. ``history`` holds the training throws made before; its
+    ``extra["evaluation"]`` scores the diverged policy as landing at no target, so a caller
+    that compares trainings (a tuning) can count it as one that did not land."""
+
+    def __init__(self, message: str, history: History) -> None:
+        super().__init__(message)
+        self.history = history
+
+
 class Agent(Protocol):
     """Anything ``agents.make`` returns. Callers pass everything after ``budget`` by keyword;
     an agent may take more keywords after these (``EpisodicSearcher.run``'s ``stop_at_hit``).

@@ -209,7 +209,9 @@ def data_units(space: str, env_id: str, first: FirstThrow, scale_data: str) -> t
 def train_sb3(run: SB3Run, progress: Progress | None = None) -> History:
     """One SB3 training run: in data units (:func:`data_units`) on a one-step space, on the
     step-based twin otherwise. Returns the agent's history (its ``extra["evaluation"]`` holds
-    the grid evaluation)."""
+    the grid evaluation). A training whose networks became non-finite
+    (:class:`~agents.base.TrainingDiverged`) returns the history it made, its policy scored as
+    landing at no grid target and ``extra["diverged_after"]`` the throws before it diverged."""
     import torch  # an SB3 dependency, heavy: imported when training
 
     # One thread: the networks are tiny, so more threads only spin (badly so on a busy machine).
@@ -223,9 +225,12 @@ def train_sb3(run: SB3Run, progress: Progress | None = None) -> History:
         initial, scale = data_units(
             run.space, run.env, FirstThrow(run.first, run.first_codec), run.scale_data
         )
-    return agents.make(run.agent, **settings).run(
-        env, run.budget, seed=run.seed, initial=initial, scale=scale, progress=progress
-    )
+    try:
+        return agents.make(run.agent, **settings).run(
+            env, run.budget, seed=run.seed, initial=initial, scale=scale, progress=progress
+        )
+    except agents.TrainingDiverged as diverged:  # scored as landing nowhere (a tuning goes on)
+        return diverged.history
 
 
 def search_start(space: str, env: gym.Env, first: FirstThrow, target: Any, codec: str | None) -> np.ndarray:

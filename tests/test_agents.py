@@ -84,6 +84,22 @@ def test_sb3_learns_on_toy_task():
     assert history.extra["evaluation"]["grid_median_error_m"] < 0.3 * random_error
 
 
+@pytest.mark.parametrize(("name", "lr"), [("sac", 1e3), ("td3", 1e6)])
+def test_sb3_divergence_is_a_named_error_that_keeps_the_training_throws(name, lr):
+    # SAC's NaN actor fails inside torch; TD3's NaN networks raise nothing (found afterwards).
+    with pytest.raises(agents.TrainingDiverged, match=f"{name}.*non-finite.*learning rate") as caught:
+        agent = agents.make(name, learning_rate=lr, eval_grid=2, eval_at=(10, 60))
+        agent.run(QuadraticThrowEnv(), 60, seed=0)
+    history = caught.value.history
+    assert history.extra["diverged_after"] == len(history) >= 1
+    evaluation = history.extra["evaluation"]
+    assert len(evaluation["grid_targets"]) == 4 and evaluation["grid_errors_m"] == [None] * 4
+    assert evaluation["grid_hit_rate"] == 0.0 and evaluation["grid_median_error_m"] == float("inf")
+    # Every checkpoint has an entry; those the training did not reach landed nowhere.
+    assert [e["throws"] for e in history.extra["evaluations"]] == [10, 60]
+    assert history.extra["evaluations"][-1]["grid_landed"] == 0
+
+
 def test_bad_configs():
     with pytest.raises(ValueError, match="unknown agent"):
         agents.make("dqn")

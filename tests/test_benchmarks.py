@@ -612,3 +612,22 @@ def test_robustness_verdicts_against_the_nominal_model():
     m = models()
     assert list(m)[0] == "nominal" and m["nominal"][1] is None
     assert m["armature_x0.5"][1] == {"rotor_armature_scale": 0.5} and "reality_gap" in m
+
+
+@pytest.mark.parametrize("experiment", ["agents_x_spaces", "step_vs_episodic"])
+def test_a_diverged_sb3_training_is_a_cell_that_lands_nowhere(experiment):
+    # A tuning trial whose learning rate sends SAC's networks to NaN is scored, not fatal.
+    from benchmarks.experiments.common import NO_LANDING, sb3_score
+    from benchmarks.protocol import SB3Run
+
+    module = importlib.import_module(f"benchmarks.experiments.{experiment}")
+    settings = {"learning_rate": 1e3, "eval_grid": 2}
+    if experiment == "step_vs_episodic":
+        settings["eval_at"] = (8, 40)
+    cell = SB3Run.of("sac", "cdmp", module.DEFAULT_ENV, 0, 40, settings, module.FIRST, "D_AE")
+    result = module.run_cell(cell)
+    assert 1 <= result["diverged_after"] <= 40
+    assert result["grid_hits"] == 0 and result["grid_n"] == 4 and result["grid_hit_rate"] == 0.0
+    assert sb3_score(result) == NO_LANDING
+    if experiment == "step_vs_episodic":
+        assert [e["grid_landed"] for e in result["evaluations"]][-1] == 0

@@ -31,7 +31,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from agents.base import History, Progress, check_box, check_budget
+from agents.base import History, Progress, TrainingDiverged, check_box, check_budget
 from agents.sb3.actions import ActionMap, unit_box
 
 CLASSES = {"ppo": "PPO", "sac": "SAC", "td3": "TD3", "a2c": "A2C"}
@@ -174,6 +174,11 @@ def _summary(evaluation: dict[str, Any], throws: int) -> dict[str, Any]:
         "grid_median_error_m": evaluation["grid_median_error_m"],
         "grid_landed": sum(e is not None for e in errors),
     }
+
+
+def _finite(model) -> bool:
+    """Whether every parameter of an SB3 model's networks is finite."""
+    return all(bool(p.isfinite().all()) for p in model.policy.parameters())
 
 
 def _evaluate_at(agent: SB3Agent, recorder: _Recorder, env: gym.Env, at: list[int], seed: int, out: list):
@@ -330,7 +335,14 @@ class SB3Agent:
             callback = CallbackList(
                 [_evaluate_at(self, recorder, train_env, during, seed, evaluations), callback]
             )
-        model.learn(total_timesteps=steps, callback=callback)
+        try:
+            model.learn(total_timesteps=steps, callback=callback)
+        except Exception as error:  # a NaN policy fails wherever it is used first (torch, the env)
+            if _finite(model):
+                raise
+            raise self._diverged(history, train_env, at, evaluations) from error
+        if not _finite(model):
+            raise self._diverged(history, train_env, at, evaluations)
         training = len(history)
         if recorder is not None:
             recorder.progress = None  # the evaluation throws are not training throws
@@ -345,6 +357,41 @@ class SB3Agent:
             del getattr(history, name)[training:]
         return history
 
+    def _diverged(self, history: History, env, at: list[int], evaluations: list) -> TrainingDiverged:
+        """The error for a training whose networks became non-finite after ``len(history)``
+        throws. Its history keeps those throws; the policy is scored as landing at no grid
+        target, at the end and at every checkpoint it did not reach."""
+        throws = len(history)
+        grid = self._grid(env.observation_space)
+        none = {
+            "grid_targets": grid.tolist(),
+            "grid_errors_m": [None] * len(grid),
+            "grid_hit_rate": 0.0,
+            "grid_hit_rate_one_step": 0.0,
+            "grid_median_error_m": float("inf"),
+        }
+        history.extra["evaluation"] = none
+        if at:
+            history.extra["evaluations"] = evaluations + [_summary(none, k) for k in at[len(evaluations) :]]
+        history.extra["diverged_after"] = throws
+        history.extra["variance_clip_fraction"] = None
+        return TrainingDiverged(
+            f"{self.algorithm}'s networks became non-finite (NaN) after {throws} training throws: "
+            f"the learning rate {self.config.learning_rate:g} is too large here; lower it",
+            history,
+        )
+
+    def _grid(self, box: gym.spaces.Space) -> np.ndarray:
+        """The evaluation targets: an ``eval_grid`` x ``eval_grid`` grid over the target box (the
+        observation's target part, in a step-based env), one target per row."""
+        assert isinstance(box, gym.spaces.Box)
+        low, high = box.low.astype(float), box.high.astype(float)
+        if self.config.step_based:
+            where = slice(*self.config.target_slice)
+            low, high = low[where], high[where]
+        axes = [np.linspace(lo, hi, self.config.eval_grid) for lo, hi in zip(low, high, strict=True)]
+        return np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, len(low))
+
     def _throw(self, model, env: gym.Env, target, seed: int) -> dict:
         """The deterministic policy's throw at ``target``: its last step's info."""
         obs, _ = env.reset(seed=seed, options={"target": tuple(target)})
@@ -356,14 +403,7 @@ class SB3Agent:
     def _evaluate(self, model, env, target: Any, seed: int) -> dict[str, Any]:
         if not isinstance(env, gym.Env):  # the vector adapter: evaluate on one sub-env's worth
             return self._evaluate_vector(model, env, target, seed)
-        box = env.observation_space
-        assert isinstance(box, gym.spaces.Box)
-        if self.config.step_based:
-            where = slice(*self.config.target_slice)
-            box = gym.spaces.Box(box.low[where], box.high[where])
-        low, high = box.low.astype(float), box.high.astype(float)
-        axes = [np.linspace(lo, hi, self.config.eval_grid) for lo, hi in zip(low, high, strict=True)]
-        grid = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, len(low))
+        grid = self._grid(env.observation_space)
         errors, hits, one_step = [], [], []
         for t in grid:
             info = self._throw(model, env, t, seed)
@@ -391,10 +431,7 @@ class SB3Agent:
     def _evaluate_vector(self, model, venv, target: Any, seed: int) -> dict[str, Any]:
         """:meth:`_evaluate` through the vector env: the grid targets ``num_envs`` at a time
         (``reset(options={"targets": ...})``, as the batched throwing envs accept)."""
-        space = venv.observation_space
-        low, high = space.low.astype(float), space.high.astype(float)
-        axes = [np.linspace(lo, hi, self.config.eval_grid) for lo, hi in zip(low, high, strict=True)]
-        grid = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, len(low))
+        grid = self._grid(venv.observation_space)
         wanted = list(grid) + ([] if target is None else [np.asarray(target, dtype=float)])
         k, errors, hits = venv.num_envs, [], []
         inner = venv.venv

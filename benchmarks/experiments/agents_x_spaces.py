@@ -172,6 +172,8 @@ def run_cell(cell: Run | SB3Run) -> dict[str, Any]:
         "grid_median_error_m": ev["grid_median_error_m"],
         "grid_errors_m": ev["grid_errors_m"],
         "training_hits": int(sum(history.hits)),
+        # Only a diverged training has it (the throws before its networks became NaN).
+        **({"diverged_after": d} if (d := history.extra.get("diverged_after")) is not None else {}),
     }
 
 

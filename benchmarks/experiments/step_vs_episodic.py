@@ -142,6 +142,8 @@ def run_cell(cell: SB3Run) -> dict[str, Any]:
         "training_hits": int(sum(history.hits)),
         "training_landed_fraction": float(np.mean(np.isfinite(errors))) if errors.size else 0.0,
         "wall_s": time.perf_counter() - start,
+        # Only a diverged training has it (the throws before its networks became NaN).
+        **({"diverged_after": d} if (d := history.extra.get("diverged_after")) is not None else {}),
     }
 
 
