@@ -173,6 +173,14 @@ def test_a_bad_invocation_is_one_line_and_exit_2(args, expected, tmp_path, held_
     assert not list(tmp_path.glob("results*"))  # refused runs leave no results folder
 
 
+def test_a_training_that_diverges_is_one_line_and_exit_2(tmp_path):
+    # Found during the work, not before it: SAC's networks go to NaN at this learning rate.
+    args = ["learn", "--agent", "sac", "--space", "pca", "--budget", "40", "--tuned", "1000"]
+    proc = subprocess.run(talos_throw(*args), capture_output=True, cwd=tmp_path, timeout=300)
+    line = assert_one_line(proc, proc.stderr, 2)
+    assert "sac's networks became non-finite" in line and "learning rate 1000" in line, line
+
+
 @pytest.mark.parametrize(
     ("args", "started", "resumable"),
     [

@@ -83,8 +83,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     quietly with 0. Warnings are one line each."""
     with warnings.catch_warnings():
         warnings.showwarning = _one_line_warning
-        # The -v2 ids are the commands' defaults (the shipped databases and codecs are made on
-        # them): Gymnasium's note that a -v3 exists would tell users to leave the defaults.
+        # A command names a -v2 id only when asked to (`--env ...-v2`, `bench gap --version 2`,
+        # to reproduce a v2 result): Gymnasium's note that a -v3 exists would read as a mistake.
         warnings.filterwarnings("ignore", r".*The environment throwing/\w+-v2 is out of date")
         return _main(argv)
 

@@ -122,7 +122,10 @@ def _run(args: argparse.Namespace) -> int:
         bar.update(1)
         bar.set_postfix(error=f"{history.errors[-1]:.3f}", best=f"{history.best_error:.3f}")
 
-    history, result = plan.run(progress)
+    try:
+        history, result = plan.run(progress)
+    except agents.TrainingDiverged as error:  # a setting the user chose: the one-line error
+        raise ValueError(str(error)) from error
     bar.close()
     hit = result["throws_to_hit"]
     print(
