@@ -124,8 +124,8 @@ def _run(args: argparse.Namespace) -> int:
 
     try:
         history, result = plan.run(progress)
-    except agents.TrainingDiverged as error:  # a setting the user chose: the one-line error
-        raise ValueError(str(error)) from error
+    except agents.TrainingDiverged as diverged:  # a setting the user chose: the one-line error
+        raise ValueError(str(diverged)) from diverged
     bar.close()
     hit = result["throws_to_hit"]
     print(
