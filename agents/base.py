@@ -114,6 +114,58 @@ class Agent(Protocol):
         ...
 
 
+def target_grid(low: np.ndarray, high: np.ndarray, n: int) -> np.ndarray:
+    """The grid evaluation's targets: ``n`` points per axis of the box [``low``, ``high``]
+    (``n`` x ``n`` for a target of two numbers), one target per row."""
+    axes = [np.linspace(lo, hi, n) for lo, hi in zip(low, high, strict=True)]
+    return np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, len(low))
+
+
+def checkpoint(evaluation: dict[str, Any], throws: int) -> dict[str, Any]:
+    """One entry of ``history.extra["evaluations"]``: a grid evaluation after ``throws``."""
+    return {
+        "throws": throws,
+        "grid_hit_rate": evaluation["grid_hit_rate"],
+        "grid_hit_rate_one_step": evaluation.get("grid_hit_rate_one_step"),
+        "grid_median_error_m": evaluation["grid_median_error_m"],
+        "grid_landed": sum(e is not None for e in evaluation["grid_errors_m"]),
+    }
+
+
+def diverged(
+    agent: str,
+    learning_rate: float,
+    history: History,
+    grid: np.ndarray,
+    at: list[int],
+    evaluations: list,
+    reason: str = "",
+) -> TrainingDiverged:
+    """The error for a training that diverged after ``len(history)`` throws: its networks became
+    non-finite, or ``reason``. Its history keeps those throws; the policy is scored as landing
+    at none of the ``grid`` targets, at the end and at every checkpoint of ``at`` it did not
+    reach (``evaluations``: the checkpoints it reached)."""
+    throws = len(history)
+    none: dict[str, Any] = {
+        "grid_targets": grid.tolist(),
+        "grid_errors_m": [None] * len(grid),
+        "grid_hit_rate": 0.0,
+        "grid_hit_rate_one_step": 0.0,
+        "grid_median_error_m": float("inf"),
+    }
+    history.extra["evaluation"] = none
+    if at:
+        history.extra["evaluations"] = evaluations + [checkpoint(none, k) for k in at[len(evaluations) :]]
+    history.extra["diverged_after"] = throws
+    history.extra["variance_clip_fraction"] = None
+    return TrainingDiverged(
+        f"{agent}'s training diverged after {throws} training throws "
+        f"({reason or 'its networks became non-finite (NaN)'}): "
+        f"the learning rate {learning_rate:g} is too large here; lower it",
+        history,
+    )
+
+
 def check_budget(budget: int) -> int:
     """``budget`` as an ``int``; raises ``ValueError`` unless it is a positive whole number of throws."""
     if int(budget) != budget or budget < 1:

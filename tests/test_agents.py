@@ -87,7 +87,8 @@ def test_sb3_learns_on_toy_task():
 @pytest.mark.parametrize(("name", "lr"), [("sac", 1e3), ("td3", 1e6)])
 def test_sb3_divergence_is_a_named_error_that_keeps_the_training_throws(name, lr):
     # SAC's NaN actor fails inside torch; TD3's NaN networks raise nothing (found afterwards).
-    with pytest.raises(agents.TrainingDiverged, match=f"{name}.*non-finite.*learning rate") as caught:
+    expected = f"{name}'s training diverged.*non-finite.*learning rate"
+    with pytest.raises(agents.TrainingDiverged, match=expected) as caught:
         agent = agents.make(name, learning_rate=lr, eval_grid=2, eval_at=(10, 60))
         agent.run(QuadraticThrowEnv(), 60, seed=0)
     history = caught.value.history

@@ -178,7 +178,7 @@ def test_a_training_that_diverges_is_one_line_and_exit_2(tmp_path):
     args = ["learn", "--agent", "sac", "--space", "pca", "--budget", "40", "--tuned", "1000"]
     proc = subprocess.run(talos_throw(*args), capture_output=True, cwd=tmp_path, timeout=300)
     line = assert_one_line(proc, proc.stderr, 2)
-    assert "sac's networks became non-finite" in line and "learning rate 1000" in line, line
+    assert "sac's training diverged" in line and "non-finite" in line and "learning rate 1000" in line, line
 
 
 @pytest.mark.parametrize(

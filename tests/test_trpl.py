@@ -166,6 +166,19 @@ def test_checkpoint_evaluations_do_not_change_the_training():
     )
 
 
+def test_a_diverged_training_is_a_named_error_scored_as_landing_nowhere():
+    # At this learning rate Adam's first update leaves the policy's covariance indefinite.
+    agent = agents.make("trpl", learning_rate=100.0, eval_grid=2, eval_at=(16, 96))
+    with pytest.raises(agents.TrainingDiverged, match="trpl's training diverged after 32") as caught:
+        agent.run(LinearContextEnv(), 96, seed=0)
+    history = caught.value.history
+    assert len(history) == history.extra["diverged_after"] == 32
+    assert history.extra["evaluation"]["grid_errors_m"] == [None] * 4
+    assert [e["throws"] for e in history.extra["evaluations"]] == [16, 96]
+    assert history.extra["evaluations"][0]["grid_landed"] == 4  # reached before it diverged
+    assert history.extra["evaluations"][1]["grid_landed"] == 0
+
+
 def test_exploration_in_data_units():
     env = LinearContextEnv(DIM)
     centre = np.array([0.3, -0.2])

@@ -31,7 +31,16 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from agents.base import History, Progress, TrainingDiverged, check_box, check_budget
+from agents.base import (
+    History,
+    Progress,
+    TrainingDiverged,
+    check_box,
+    check_budget,
+    checkpoint,
+    diverged,
+    target_grid,
+)
 from agents.sb3.actions import ActionMap, unit_box
 
 CLASSES = {"ppo": "PPO", "sac": "SAC", "td3": "TD3", "a2c": "A2C"}
@@ -164,18 +173,6 @@ def _stop_at(history: History, budget: int):
     return StopAtBudget()
 
 
-def _summary(evaluation: dict[str, Any], throws: int) -> dict[str, Any]:
-    """One checkpoint's entry of ``history.extra["evaluations"]``."""
-    errors = evaluation["grid_errors_m"]
-    return {
-        "throws": throws,
-        "grid_hit_rate": evaluation["grid_hit_rate"],
-        "grid_hit_rate_one_step": evaluation.get("grid_hit_rate_one_step"),
-        "grid_median_error_m": evaluation["grid_median_error_m"],
-        "grid_landed": sum(e is not None for e in errors),
-    }
-
-
 def _finite(model) -> bool:
     """Whether every parameter of an SB3 model's networks is finite."""
     return all(bool(p.isfinite().all()) for p in model.policy.parameters())
@@ -198,7 +195,7 @@ def _evaluate_at(agent: SB3Agent, recorder: _Recorder, env: gym.Env, at: list[in
                 state, progress = recorder.rng_state, recorder.progress
                 recorder.paused, recorder.progress = True, None
                 try:
-                    out.append(_summary(agent._evaluate(self.model, env, None, seed), throws))
+                    out.append(checkpoint(agent._evaluate(self.model, env, None, seed), throws))
                 finally:
                     recorder.paused, recorder.progress = False, progress
                 generator = env.unwrapped.np_random
@@ -349,7 +346,7 @@ class SB3Agent:
         history.extra["evaluation"] = self._evaluate(model, train_env, target, seed)
         if at:
             if at[-1] == budget:
-                evaluations.append(_summary(history.extra["evaluation"], budget))
+                evaluations.append(checkpoint(history.extra["evaluation"], budget))
             history.extra["evaluations"] = evaluations
         history.extra["variance_clip_fraction"] = None  # SB3's exploration noise has no clip here
         # The evaluation throws were recorded too; keep the history to the training throws.
@@ -358,28 +355,9 @@ class SB3Agent:
         return history
 
     def _diverged(self, history: History, env, at: list[int], evaluations: list) -> TrainingDiverged:
-        """The error for a training whose networks became non-finite after ``len(history)``
-        throws. Its history keeps those throws; the policy is scored as landing at no grid
-        target, at the end and at every checkpoint it did not reach."""
-        throws = len(history)
+        """:func:`agents.base.diverged` for this learner, on its evaluation grid."""
         grid = self._grid(env.observation_space)
-        none = {
-            "grid_targets": grid.tolist(),
-            "grid_errors_m": [None] * len(grid),
-            "grid_hit_rate": 0.0,
-            "grid_hit_rate_one_step": 0.0,
-            "grid_median_error_m": float("inf"),
-        }
-        history.extra["evaluation"] = none
-        if at:
-            history.extra["evaluations"] = evaluations + [_summary(none, k) for k in at[len(evaluations) :]]
-        history.extra["diverged_after"] = throws
-        history.extra["variance_clip_fraction"] = None
-        return TrainingDiverged(
-            f"{self.algorithm}'s networks became non-finite (NaN) after {throws} training throws: "
-            f"the learning rate {self.config.learning_rate:g} is too large here; lower it",
-            history,
-        )
+        return diverged(self.algorithm, self.config.learning_rate, history, grid, at, evaluations)
 
     def _grid(self, box: gym.spaces.Space) -> np.ndarray:
         """The evaluation targets: an ``eval_grid`` x ``eval_grid`` grid over the target box (the
@@ -389,8 +367,7 @@ class SB3Agent:
         if self.config.step_based:
             where = slice(*self.config.target_slice)
             low, high = low[where], high[where]
-        axes = [np.linspace(lo, hi, self.config.eval_grid) for lo, hi in zip(low, high, strict=True)]
-        return np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, len(low))
+        return target_grid(low, high, self.config.eval_grid)
 
     def _throw(self, model, env: gym.Env, target, seed: int) -> dict:
         """The deterministic policy's throw at ``target``: its last step's info."""

@@ -35,7 +35,16 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from agents.base import History, Progress, check_box, check_budget, exploration_unit
+from agents.base import (
+    History,
+    Progress,
+    check_box,
+    check_budget,
+    checkpoint,
+    diverged,
+    exploration_unit,
+    target_grid,
+)
 
 PROJECTIONS = ("kl", "none")
 
@@ -103,9 +112,7 @@ def grid_evaluation(
     box = env.observation_space
     if not isinstance(box, gym.spaces.Box):
         raise ValueError(f"the grid evaluation needs a Box observation (the target), got {box}")
-    low, high = box.low.astype(float), box.high.astype(float)
-    axes = [np.linspace(lo, hi, eval_grid) for lo, hi in zip(low, high, strict=True)]
-    grid = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, len(low))
+    grid = target_grid(box.low.astype(float), box.high.astype(float), eval_grid)
 
     def throw(t: np.ndarray) -> dict:
         obs, _ = env.reset(seed=seed, options={"target": tuple(t)})
@@ -134,14 +141,9 @@ def grid_evaluation(
     return out
 
 
-def _checkpoint(evaluation: dict[str, Any], throws: int) -> dict[str, Any]:
-    return {
-        "throws": throws,
-        "grid_hit_rate": evaluation["grid_hit_rate"],
-        "grid_hit_rate_one_step": evaluation["grid_hit_rate_one_step"],
-        "grid_median_error_m": evaluation["grid_median_error_m"],
-        "grid_landed": sum(e is not None for e in evaluation["grid_errors_m"]),
-    }
+def _finite(network) -> bool:
+    """Whether every parameter of a torch module is finite."""
+    return all(bool(p.isfinite().all()) for p in network.parameters())
 
 
 class TRPL:
@@ -252,30 +254,49 @@ class TRPL:
                     evaluations.append(self._evaluate_between(env, mean_action, len(history), seed))
                 obs, _ = env.reset()  # one-step episodes: every throw ends its episode
             if len(zs) >= 2:
-                record = self._update(
-                    torch.stack(contexts),
-                    torch.as_tensor(np.array(zs)),
-                    torch.as_tensor(returns, dtype=torch.float64),
-                    critic,
-                    policy_opt,
-                    critic_opt,
-                )
+                try:
+                    record = self._update(
+                        torch.stack(contexts),
+                        torch.as_tensor(np.array(zs)),
+                        torch.as_tensor(returns, dtype=torch.float64),
+                        critic,
+                        policy_opt,
+                        critic_opt,
+                    )
+                except torch.linalg.LinAlgError as error:
+                    why = "its covariance is no longer positive definite"
+                    raise self._diverged(env, history, evaluations, why) from error
+                except Exception as error:  # NaN networks fail wherever they are used first
+                    if _finite(self.policy):
+                        raise
+                    raise self._diverged(env, history, evaluations) from error
+                if not (_finite(self.policy) and _finite(critic)):
+                    raise self._diverged(env, history, evaluations)
                 trust_region.append({"throws": len(history), **record})
         evaluation = grid_evaluation(env, mean_action, c.eval_grid, target, seed)
         history.extra["evaluation"] = evaluation
         if c.eval_at:
             if c.eval_at[-1] == budget:
-                evaluations.append(_checkpoint(evaluation, budget))
+                evaluations.append(checkpoint(evaluation, budget))
             history.extra["evaluations"] = evaluations
         history.extra["trust_region"] = trust_region
         history.extra["variance_clip_fraction"] = None  # no clip: the trust region bounds each update
         return history
 
+    def _diverged(self, env: gym.Env, history: History, evaluations: list, reason: str = ""):
+        """:func:`agents.base.diverged` for this learner, on its evaluation grid (``evaluations``:
+        the checkpoints reached)."""
+        box = env.observation_space
+        assert isinstance(box, gym.spaces.Box)  # checked when the run began
+        grid = target_grid(box.low.astype(float), box.high.astype(float), self.config.eval_grid)
+        at = list(self.config.eval_at)
+        return diverged("trpl", self.config.learning_rate, history, grid, at, evaluations, reason)
+
     def _evaluate_between(self, env: gym.Env, act, throws: int, seed: int) -> dict[str, Any]:
         """A checkpoint evaluation; the env's random state is put back afterwards, so the next
         training throw draws the same target as without it."""
         state = copy.deepcopy(env.unwrapped.np_random.bit_generator.state)
-        out = _checkpoint(grid_evaluation(env, act, self.config.eval_grid, None, seed), throws)
+        out = checkpoint(grid_evaluation(env, act, self.config.eval_grid, None, seed), throws)
         bits = type(env.unwrapped.np_random.bit_generator)()
         bits.state = state
         env.unwrapped.np_random = np.random.Generator(bits)
