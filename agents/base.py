@@ -75,10 +75,11 @@ Progress = Callable[[History], None]
 
 
 class TrainingDiverged(RuntimeError):
-    """A learner's parameters became non-finite (NaN or inf) during training, as a too large
-    learning rate can make them. ``history`` holds the training throws made before; its
-    ``extra["evaluation"]`` scores the diverged policy as landing at no target, so a caller
-    that compares trainings (a tuning) can count it as one that did not land."""
+    """A learner's training diverged: its parameters became non-finite (NaN or inf), or a
+    covariance stopped being positive definite, as a too large learning rate can make them.
+    ``history`` holds the training throws made before; its ``extra["evaluation"]`` scores the
+    diverged policy as landing at no target, so a caller that compares trainings (a tuning)
+    can count it as one that did not land."""
 
     def __init__(self, message: str, history: History) -> None:
         super().__init__(message)
@@ -112,6 +113,11 @@ class Agent(Protocol):
         exploration unit per action dimension (default: the box width). Returns a
         :class:`History` with one row per throw."""
         ...
+
+
+def all_finite(network: Any) -> bool:
+    """Whether every parameter of a torch module (anything with ``parameters()``) is finite."""
+    return all(bool(p.isfinite().all()) for p in network.parameters())
 
 
 def target_grid(low: np.ndarray, high: np.ndarray, n: int) -> np.ndarray:

@@ -35,6 +35,7 @@ from agents.base import (
     History,
     Progress,
     TrainingDiverged,
+    all_finite,
     check_box,
     check_budget,
     checkpoint,
@@ -171,11 +172,6 @@ def _stop_at(history: History, budget: int):
             return len(history) < budget
 
     return StopAtBudget()
-
-
-def _finite(model) -> bool:
-    """Whether every parameter of an SB3 model's networks is finite."""
-    return all(bool(p.isfinite().all()) for p in model.policy.parameters())
 
 
 def _evaluate_at(agent: SB3Agent, recorder: _Recorder, env: gym.Env, at: list[int], seed: int, out: list):
@@ -335,10 +331,10 @@ class SB3Agent:
         try:
             model.learn(total_timesteps=steps, callback=callback)
         except Exception as error:  # a NaN policy fails wherever it is used first (torch, the env)
-            if _finite(model):
+            if all_finite(model.policy):
                 raise
             raise self._diverged(history, train_env, at, evaluations) from error
-        if not _finite(model):
+        if not all_finite(model.policy):
             raise self._diverged(history, train_env, at, evaluations)
         training = len(history)
         if recorder is not None:

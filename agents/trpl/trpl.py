@@ -38,6 +38,7 @@ import numpy as np
 from agents.base import (
     History,
     Progress,
+    all_finite,
     check_box,
     check_budget,
     checkpoint,
@@ -139,11 +140,6 @@ def grid_evaluation(
         out["target_error_m"] = float(info["error"]) if ok else None
         out["target_hit"] = bool(info.get("hit", False))
     return out
-
-
-def _finite(network) -> bool:
-    """Whether every parameter of a torch module is finite."""
-    return all(bool(p.isfinite().all()) for p in network.parameters())
 
 
 class TRPL:
@@ -267,10 +263,10 @@ class TRPL:
                     why = "its covariance is no longer positive definite"
                     raise self._diverged(env, history, evaluations, why) from error
                 except Exception as error:  # NaN networks fail wherever they are used first
-                    if _finite(self.policy):
+                    if all_finite(self.policy):
                         raise
                     raise self._diverged(env, history, evaluations) from error
-                if not (_finite(self.policy) and _finite(critic)):
+                if not (all_finite(self.policy) and all_finite(critic)):
                     raise self._diverged(env, history, evaluations)
                 trust_region.append({"throws": len(history), **record})
         evaluation = grid_evaluation(env, mean_action, c.eval_grid, target, seed)
