@@ -209,9 +209,10 @@ def data_units(space: str, env_id: str, first: FirstThrow, scale_data: str) -> t
 def train_sb3(run: SB3Run, progress: Progress | None = None) -> History:
     """One SB3 training run: in data units (:func:`data_units`) on a one-step space, on the
     step-based twin otherwise. Returns the agent's history (its ``extra["evaluation"]`` holds
-    the grid evaluation). A training whose networks became non-finite
-    (:class:`~agents.base.TrainingDiverged`) returns the history it made, its policy scored as
-    landing at no grid target and ``extra["diverged_after"]`` the throws before it diverged."""
+    the grid evaluation). A training that diverged (:class:`~agents.base.TrainingDiverged`:
+    non-finite networks, or ``trpl``'s covariance no longer positive definite) returns the
+    history it made, its policy scored as landing at no grid target and
+    ``extra["diverged_after"]`` the throws before it diverged."""
     import torch  # an SB3 dependency, heavy: imported when training
 
     # One thread: the networks are tiny, so more threads only spin (badly so on a busy machine).

@@ -55,9 +55,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         default=None,
         metavar="VALUE",
         help="the agent's tuned scalar (PoWER/CMA-ES sigma in units of the data's spread, SB3 learning "
-        "rate); default: the value the benchmarks tuned for this agent, space and env "
+        "rate, trpl mean bound); default: the value the benchmarks tuned for this agent, space and env "
         "(benchmarks/data/tuned_defaults.json), else the agent's own default; the cell's other tuned "
-        "settings (SB3's initial noise on a one-step space) are used either way",
+        "settings (SB3's and trpl's initial noise on a one-step space) are used either way",
     )
     parser.add_argument(
         "--scale-data",
